@@ -1,0 +1,5 @@
+"""Errors a user can act on: the CLI prints them as one line and exits non-zero."""
+
+
+class DataError(ValueError):
+    """Bad data input: a missing or corrupt file, an unknown weather, an impossible size."""

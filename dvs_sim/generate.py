@@ -1,0 +1,286 @@
+"""Build emulated traffic-light data sets with the paper's protocol.
+
+A segment is one scene watched for four observations f1..f4, taken every `interval_ms`; each
+observation's events are those of the window since the previous observation (CARLA's DVS camera
+accumulates events between sensor ticks), rendered from `subframes` frames per window. A segment
+gives three double-frame samples (f1,f2), (f2,f3), (f3,f4); a sample is labelled 1 (drive) when
+the light turned from red to green between its two observations, else 0 (stop).
+
+Train and in-domain test segments use the train weathers in turn; out-of-domain test segments use
+the held-out weather. Each segment's randomness comes from (seed, split, segment index) alone, so
+the output does not depend on how many processes generate it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+from dataclasses import asdict, dataclass, field, replace
+
+import h5py
+import numpy as np
+from tqdm import tqdm
+
+from dvs_sim.atomic import atomic_path, check_writable_target
+from dvs_sim.camera import CameraConfig, DvsCamera
+from dvs_sim.errors import DataError
+from dvs_sim.source import SPLITS
+
+FORMAT = "snn-deploy-dvs-dataset"
+FORMAT_VERSION = 1
+OBSERVATIONS_PER_SEGMENT = 4
+SAMPLES_PER_SEGMENT = OBSERVATIONS_PER_SEGMENT - 1
+# The paper's split: 60 train, 12 in-domain test, 18 out-of-domain test samples.
+PAPER_SPLIT_SHARES = {"train": 60 / 90, "test_in": 12 / 90, "test_out": 18 / 90}
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    samples: int = 90                     # total double-frame samples over all splits
+    seed: int = 0
+    width: int = 512                      # the paper's sensor: 512 x 288
+    height: int = 288
+    train_weathers: tuple[str, ...] = ("Noon_Clear", "Noon_Cloudy", "Noon_SoftRain", "Noon_HardRain")
+    test_out_weather: str = "Sunset_HardRain"
+    split_shares: dict[str, float] = field(default_factory=lambda: dict(PAPER_SPLIT_SHARES))
+    interval_ms: float = 100.0            # time between two observations
+    subframes: int = 6                    # rendered frames per observation window
+    change_probability: float = 0.9       # share of segments in which the light turns green
+    camera: CameraConfig = CameraConfig()
+    weather_noise: bool = True            # add each weather's shot/leak noise rates to the camera's
+    store_rgb: bool = True
+
+    def __post_init__(self) -> None:
+        from dvs_sim.weather import get_weather
+
+        if self.samples < 1:
+            raise DataError(f"number of samples must be >= 1, got {self.samples}")
+        if self.width < 16 or self.height < 16:
+            raise DataError(f"resolution {self.width}x{self.height} is too small (at least 16x16)")
+        for name in (*self.train_weathers, self.test_out_weather):
+            get_weather(name)
+        if not self.train_weathers:
+            raise DataError("at least one train weather is needed")
+        if self.subframes < 1 or self.interval_ms <= 0:
+            raise DataError(f"subframes must be >= 1 and interval_ms > 0, got {self.subframes}, {self.interval_ms}")
+        if not 0.0 <= self.change_probability <= 1.0:
+            raise DataError(f"change probability must be in [0, 1], got {self.change_probability}")
+
+    def split_sizes(self) -> dict[str, int]:
+        """Samples per split: the shares of `samples`, rounded so that they add up to it."""
+        total = sum(self.split_shares[s] for s in SPLITS)
+        raw = {s: self.samples * self.split_shares[s] / total for s in SPLITS}
+        sizes = {s: int(math.floor(v)) for s, v in raw.items()}
+        for s in sorted(SPLITS, key=lambda s: raw[s] - sizes[s], reverse=True)[: self.samples - sum(sizes.values())]:
+            sizes[s] += 1
+        return sizes
+
+    def to_json(self) -> str:
+        data = asdict(self)
+        data["train_weathers"] = list(self.train_weathers)
+        return json.dumps(data, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "GeneratorConfig":
+        data = json.loads(text)
+        data["train_weathers"] = tuple(data["train_weathers"])
+        data["camera"] = CameraConfig(**data["camera"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SegmentJob:
+    split: str
+    index: int          # segment index within its split
+    weather: str
+    config: GeneratorConfig
+
+
+@dataclass
+class SegmentResult:
+    split: str
+    weather: str
+    scene_params: str                        # JSON of SceneParams
+    light_box: tuple[int, int, int, int]
+    observation_times_us: np.ndarray         # [4] end of each observation window
+    windows_us: np.ndarray                   # [4, 2]
+    events: list[np.ndarray]                 # 4 event arrays
+    rgb: np.ndarray | None                   # uint8 [4, H, W, 3]: the frame at each observation's end
+    light_green: np.ndarray                  # bool [4]: light state at each observation
+    change_time_us: int                      # -1 when the light stays red
+
+
+def _segment_rng(config: GeneratorConfig, split: str, index: int) -> np.random.Generator:
+    return np.random.default_rng([config.seed, SPLITS.index(split), index])
+
+
+def generate_segment(job: SegmentJob) -> SegmentResult:
+    """Render one segment and run the camera over it (pure function of the job)."""
+    from dvs_sim.scene import light_state, render_frames, sample_scene
+    from dvs_sim.weather import get_weather
+
+    cfg = job.config
+    rng = _segment_rng(cfg, job.split, job.index)
+    interval_s = cfg.interval_ms * 1e-3
+    obs_times_s = interval_s * np.arange(1, OBSERVATIONS_PER_SEGMENT + 1)   # the first window starts at 0
+    change_time_s = None
+    if rng.random() < cfg.change_probability:
+        # Uniform over (t1, t4): lands in the window of observation 2, 3 or 4.
+        change_time_s = float(rng.uniform(obs_times_s[0], obs_times_s[-1]))
+    duration_s = float(obs_times_s[-1])
+    params = sample_scene(rng, job.weather, width=cfg.width, height=cfg.height,
+                          change_time_s=change_time_s, duration_s=duration_s)
+    weather = get_weather(job.weather)
+    camera_cfg = cfg.camera
+    if cfg.weather_noise:
+        camera_cfg = replace(camera_cfg,
+                             shot_noise_rate_hz=camera_cfg.shot_noise_rate_hz + weather.shot_noise_rate_hz,
+                             leak_rate_hz=camera_cfg.leak_rate_hz + weather.leak_rate_hz)
+    times_s = np.linspace(0.0, duration_s, OBSERVATIONS_PER_SEGMENT * cfg.subframes + 1)
+    frames = render_frames(params, times_s)
+    times_us = np.round(times_s * 1e6).astype(np.int64)
+    camera = DvsCamera(cfg.height, cfg.width, camera_cfg, rng)
+    camera.reset(frames[0], times_us[0])
+    per_step = [camera.step(frame, t) for frame, t in zip(frames[1:], times_us[1:])]
+    events = [np.concatenate(per_step[k * cfg.subframes:(k + 1) * cfg.subframes])
+              for k in range(OBSERVATIONS_PER_SEGMENT)]
+    obs_idx = cfg.subframes * np.arange(1, OBSERVATIONS_PER_SEGMENT + 1)
+    windows = np.stack([times_us[obs_idx - cfg.subframes], times_us[obs_idx]], axis=1)
+    green = np.array([light_state(params, float(t)) == "green" for t in times_s[obs_idx]])
+    return SegmentResult(
+        split=job.split, weather=job.weather, scene_params=json.dumps(params.to_dict(), sort_keys=True),
+        light_box=tuple(int(v) for v in params.light_box), observation_times_us=times_us[obs_idx],
+        windows_us=windows, events=events, rgb=frames[obs_idx] if cfg.store_rgb else None,
+        light_green=green, change_time_us=-1 if change_time_s is None else int(round(change_time_s * 1e6)))
+
+
+def plan_segments(config: GeneratorConfig) -> tuple[list[SegmentJob], dict[str, int]]:
+    sizes = config.split_sizes()
+    jobs = []
+    for split in SPLITS:
+        for index in range(math.ceil(sizes[split] / SAMPLES_PER_SEGMENT)):
+            weather = (config.test_out_weather if split == "test_out"
+                       else config.train_weathers[index % len(config.train_weathers)])
+            jobs.append(SegmentJob(split, index, weather, config))
+    return jobs, sizes
+
+
+def generate_dataset(path: str | os.PathLike, config: GeneratorConfig, workers: int | None = None,
+                     progress: bool = True, force: bool = True) -> dict:
+    """Generate the data set into an HDF5 file (see docs/dataset_format.md); returns split sizes."""
+    target = check_writable_target(path, force=force)
+    jobs, sizes = plan_segments(config)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    with atomic_path(target) as tmp:
+        with h5py.File(tmp, "w", track_order=True) as h5, _writer(h5, config, sizes) as write:
+            if workers == 1:
+                results = map(generate_segment, jobs)
+                for result in tqdm(results, total=len(jobs), desc="segments", disable=not progress):
+                    write(result)
+            else:
+                # fork keeps the parent's imports; results come back in job order (imap).
+                with mp.get_context("fork").Pool(workers) as pool:
+                    for result in tqdm(pool.imap(generate_segment, jobs, chunksize=1), total=len(jobs),
+                                       desc="segments", disable=not progress):
+                        write(result)
+    return sizes
+
+
+def _create_group_without_times(h5: h5py.File, name: str) -> None:
+    # HDF5 stamps groups with creation times by default, which would make equal seeds give
+    # different bytes; h5py exposes the switch only through the low-level API.
+    gcpl = h5py.h5p.create(h5py.h5p.GROUP_CREATE)
+    gcpl.set_obj_track_times(False)
+    h5py.h5g.create(h5.id, name.encode(), gcpl=gcpl)
+
+
+class _writer:
+    """Accumulate segments, keep only as many samples per split as asked, write on close."""
+
+    def __init__(self, h5: h5py.File, config: GeneratorConfig, sizes: dict[str, int]) -> None:
+        self.h5, self.config, self.sizes = h5, config, sizes
+        self.weather_names = list(dict.fromkeys((*config.train_weathers, config.test_out_weather)))
+        self.events: list[np.ndarray] = []
+        self.obs: dict[str, list] = {k: [] for k in ("event_start", "event_count", "window", "light_box",
+                                                     "light_green", "segment")}
+        self.samples: dict[str, list] = {k: [] for k in ("obs_a", "obs_b", "label", "split", "weather", "segment")}
+        self.segments: dict[str, list] = {k: [] for k in ("scene_params", "split", "weather", "change_time_us")}
+        self.rgb = None
+        self.n_events = 0
+        self.kept = {s: 0 for s in SPLITS}
+
+    def __enter__(self):
+        for group in ("events", "observations", "samples", "segments"):
+            _create_group_without_times(self.h5, group)
+        if self.config.store_rgb:
+            n_obs_max = sum(math.ceil(n / SAMPLES_PER_SEGMENT) for n in self.sizes.values()) * OBSERVATIONS_PER_SEGMENT
+            self.rgb = self.h5.create_dataset(
+                "observations/rgb", shape=(n_obs_max, self.config.height, self.config.width, 3), dtype=np.uint8,
+                chunks=(1, self.config.height, self.config.width, 3), compression="gzip", compression_opts=4,
+                shuffle=True, track_times=False)
+        return self.write
+
+    def write(self, seg: SegmentResult) -> None:
+        seg_id = len(self.segments["split"])
+        obs0 = len(self.obs["segment"])
+        self.segments["scene_params"].append(seg.scene_params)
+        self.segments["split"].append(SPLITS.index(seg.split))
+        self.segments["weather"].append(self.weather_names.index(seg.weather))
+        self.segments["change_time_us"].append(seg.change_time_us)
+        for k, ev in enumerate(seg.events):
+            self.obs["event_start"].append(self.n_events)
+            self.obs["event_count"].append(len(ev))
+            self.n_events += len(ev)
+            self.events.append(ev)
+            self.obs["window"].append(seg.windows_us[k])
+            self.obs["light_box"].append(seg.light_box)
+            self.obs["light_green"].append(bool(seg.light_green[k]))
+            self.obs["segment"].append(seg_id)
+            if self.rgb is not None and seg.rgb is not None:
+                self.rgb[obs0 + k] = seg.rgb[k]
+        for k in range(SAMPLES_PER_SEGMENT):
+            if self.kept[seg.split] >= self.sizes[seg.split]:
+                break
+            self.kept[seg.split] += 1
+            a, b = seg.windows_us[k], seg.windows_us[k + 1]
+            turned = seg.change_time_us > a[1] and seg.change_time_us <= b[1] if seg.change_time_us >= 0 else False
+            self.samples["obs_a"].append(obs0 + k)
+            self.samples["obs_b"].append(obs0 + k + 1)
+            self.samples["label"].append(int(turned))
+            self.samples["split"].append(SPLITS.index(seg.split))
+            self.samples["weather"].append(self.weather_names.index(seg.weather))
+            self.samples["segment"].append(seg_id)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            return
+        h5, cfg = self.h5, self.config
+        from dvs_sim.events import EVENT_DTYPE
+
+        events = np.concatenate(self.events) if self.events else np.zeros(0, EVENT_DTYPE)
+        opts = dict(compression="gzip", compression_opts=4, shuffle=True, track_times=False)
+        for name in ("x", "y", "t", "p"):
+            h5.create_dataset(f"events/{name}", data=events[name], chunks=True if len(events) else None,
+                              **(opts if len(events) else {"track_times": False}))
+        n_obs = len(self.obs["segment"])
+        dtypes = {"event_start": np.int64, "event_count": np.int64, "window": np.int64, "light_box": np.int32,
+                  "light_green": np.bool_, "segment": np.int32}
+        for name, values in self.obs.items():
+            h5.create_dataset(f"observations/{name}", data=np.asarray(values, dtypes[name]), track_times=False)
+        for name, values in self.samples.items():
+            h5.create_dataset(f"samples/{name}", data=np.asarray(values, np.int32), track_times=False)
+        h5.create_dataset("segments/scene_params", data=np.array(self.segments["scene_params"], dtype=object),
+                          dtype=h5py.string_dtype(), track_times=False)
+        for name in ("split", "weather", "change_time_us"):
+            h5.create_dataset(f"segments/{name}", data=np.asarray(self.segments[name], np.int64), track_times=False)
+        h5.attrs["format"] = FORMAT
+        h5.attrs["version"] = FORMAT_VERSION
+        h5.attrs["generator"] = cfg.to_json()
+        h5.attrs["seed"] = cfg.seed
+        h5.attrs["width"] = cfg.width
+        h5.attrs["height"] = cfg.height
+        h5.attrs["splits"] = json.dumps(list(SPLITS))
+        h5.attrs["weathers"] = json.dumps(self.weather_names)
+        h5.attrs["rgb_observations"] = n_obs if self.rgb is not None else 0

@@ -1,0 +1,1 @@
+"""Hardware targets that receive NIR graphs only (never torch objects)."""

@@ -1,0 +1,71 @@
+"""`snn-deploy evaluate`: metrics of a checkpoint per split, as a table and a JSON file."""
+
+from __future__ import annotations
+
+import argparse
+
+SPLIT_ORDER = ("train", "test_in", "test_out", "test")
+SPLIT_TITLES = {"train": "train", "test_in": "test in-domain", "test_out": "test out-of-domain",
+                "test": "test (in + out)"}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "evaluate", help="measure a trained checkpoint",
+        description=("Evaluate a checkpoint (eval mode) on every split of a data set: accuracy with its "
+                     "Wilson 95 % interval, F1 and ROC AUC of the drive class, the confusion matrix "
+                     "[[TN FP] [FN TP]] and the always-stop accuracy beside them."),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("checkpoint", help="checkpoint.pt written by `snn-deploy train`")
+    p.add_argument("--data", default=None,
+                   help="data set FILE or 'carla-seed' (default: the one the checkpoint was trained on)")
+    p.add_argument("--out", default=None, help="write the metrics to this JSON file")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.set_defaults(func=run)
+
+
+def _fmt(value, digits: int = 3) -> str:
+    return "n/a" if value is None or value != value else f"{value:.{digits}f}"
+
+
+def report_rows(metrics: dict) -> list[list[str]]:
+    rows = []
+    for split in SPLIT_ORDER:
+        m = metrics.get(split)
+        if not m:
+            continue
+        low, high = m["accuracy_ci95"]
+        (tn, fp), (fn, tp) = m["confusion"]
+        rows.append([SPLIT_TITLES[split], m["samples"], f"{_fmt(m['accuracy'])} [{_fmt(low)}, {_fmt(high)}]",
+                     _fmt(m["f1"]), _fmt(m["auc"]), f"[[{tn} {fp}] [{fn} {tp}]]",
+                     _fmt(m.get("always_stop_accuracy"))])
+    return rows
+
+
+def print_report(metrics: dict, title: str) -> None:
+    from tabulate import tabulate
+    print(title)
+    print(tabulate(report_rows(metrics),
+                   headers=["split", "n", "accuracy [95% CI]", "F1", "AUC", "confusion [[TN FP] [FN TP]]",
+                            "always stop"]))
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from toolchain.checkpoint import load_checkpoint
+    from toolchain.evaluate import evaluate_checkpoint
+    from toolchain.preprocess import open_data
+    from toolchain.train import write_json
+
+    checkpoint = load_checkpoint(args.checkpoint)
+    spec = args.data or checkpoint.data_config["source"]
+    data = open_data(spec)
+    metrics = evaluate_checkpoint(checkpoint, data, batch_size=args.batch_size)
+    print_report(metrics, f"{checkpoint.model_name} (seed {checkpoint.seed}) on {spec}, eval mode")
+    if args.out:
+        write_json(Path(args.out), {"checkpoint": str(args.checkpoint), "data": spec,
+                                    "model_name": checkpoint.model_name, "seed": checkpoint.seed,
+                                    "data_config": checkpoint.data_config, "metrics": metrics})
+        print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,77 @@
+"""`snn-deploy train`: train one model on a data set and write checkpoint, metrics and curves."""
+
+from __future__ import annotations
+
+import argparse
+
+MODEL_CHOICES = ("snn", "snn-deployable", "cnn-dvs", "cnn-rgb")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train", help="train an SNN or CNN baseline",
+        description=("Train a model on an emulated data set (HDF5 file from `snn-deploy data generate`) "
+                     "or the paper's CARLA seed data, and write checkpoint.pt, metrics.json and "
+                     "curves.png (accuracy per epoch: train, test, in-domain, out-of-domain) into --out."),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--model", required=True,
+                   help="model name: snn, snn-deployable, cnn-dvs, cnn-rgb (or a registered variant)")
+    p.add_argument("--data", required=True, help="emulated data set FILE (.h5) or 'carla-seed'")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--timesteps", type=int, default=2,
+                   help="T: 2 = one event frame per observation (the paper); 2*b splits each observation into b bins")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=int, default=12)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--downsample", type=int, default=2,
+                   help="average-pooling factor after cropping the right half (2: 512x288 -> 144x128)")
+    p.add_argument("--encoding", choices=("counts", "binary"), default=None,
+                   help="DVS input: event counts, or binary spikes (default: binary for snn-* variants, else counts)")
+    p.add_argument("--channels", type=int, default=64, help="conv channels per block")
+    p.add_argument("--hidden", type=int, default=512, help="width of the first linear layer")
+    p.add_argument("--vote-size", type=int, default=10, help="spiking models: output neurons per class")
+    p.add_argument("--readout", choices=("all", "last"), default="all",
+                   help="spiking models: rate over all timesteps, or the paper's last-step readout")
+    p.add_argument("--plif", action="store_true", help="spiking models: learnable tau (PLIF)")
+    p.add_argument("--decay-input", choices=("true", "false"), default=None,
+                   help="spiking models: LIF decay_input (default: the model's own)")
+    p.add_argument("--pooling", choices=("stride", "avgpool"), default="stride",
+                   help="snn-deployable: stride-2 convolutions or AvgPool2d(2)")
+    p.add_argument("--no-augment", action="store_true", help="switch off random crop-and-resize")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.set_defaults(func=run)
+
+
+def model_config_from_args(args: argparse.Namespace) -> dict:
+    from toolchain.models import model_kind
+    config = {"channels": args.channels, "hidden": args.hidden}
+    if model_kind(args.model) == "spiking":
+        config.update(vote_size=args.vote_size, readout=args.readout, plif=args.plif)
+        if args.decay_input is not None:
+            config["decay_input"] = args.decay_input == "true"
+        if args.model == "snn-deployable":
+            config["pooling"] = args.pooling
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    from toolchain.commands.evaluate import print_report
+    from toolchain.models import check_model_name
+    from toolchain.preprocess import data_config_for, open_data
+    from toolchain.train import CURVES_NAME, METRICS_NAME, train_model
+    from toolchain.checkpoint import load_checkpoint
+
+    check_model_name(args.model)
+    model_config = model_config_from_args(args)
+    data = open_data(args.data)
+    data_config = data_config_for(data, args.data, args.model, downsample=args.downsample,
+                                  timesteps=args.timesteps, encoding=args.encoding)
+    path = train_model(args.model, data, data_config, model_config, args.epochs, args.seed, args.out,
+                       batch_size=args.batch_size, lr=args.lr, augment=not args.no_augment,
+                       num_threads=args.threads)
+    checkpoint = load_checkpoint(path)
+    print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)")
+    out = path.parent
+    print(f"wrote {path}, {out / METRICS_NAME}, {out / CURVES_NAME}")
+    return 0

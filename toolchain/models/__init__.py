@@ -1,0 +1,80 @@
+"""Model registry: every trainable network is built from a plain config dict.
+
+`build_model({"name": "snn", ...})` looks the name up in `MODEL_BUILDERS` and passes the
+config on. A builder module registers itself with `@register("name", kind)`; `kind` is
+"spiking" (model.net / model.vote_size, forward gives class firing rates [N, 2], MSE on rate)
+or "cnn" (forward gives one drive logit [N], BCE). Other helpers add variants (e.g.
+`snn-truenorth`) by importing `register` in their own module and listing that module in
+`BUILDER_MODULES`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+
+from toolchain.errors import ToolchainError
+
+MODEL_BUILDERS: dict[str, Callable] = {}
+MODEL_KINDS: dict[str, str] = {}
+
+# Modules whose import fills the registry; a new variant adds its module here.
+BUILDER_MODULES: tuple[str, ...] = (
+    "toolchain.models.snn",
+    "toolchain.models.cnn",
+)
+
+_loaded = False
+
+
+def register(name: str, kind: str) -> Callable[[Callable], Callable]:
+    """Decorator: register `builder(model_config) -> nn.Module` under `name`."""
+    if kind not in ("spiking", "cnn"):
+        raise ValueError(f"model kind must be 'spiking' or 'cnn', got {kind!r}")
+
+    def decorate(builder: Callable) -> Callable:
+        MODEL_BUILDERS[name] = builder
+        MODEL_KINDS[name] = kind
+        return builder
+    return decorate
+
+
+def _load_builders() -> None:
+    global _loaded
+    if not _loaded:
+        for module in BUILDER_MODULES:
+            importlib.import_module(module)
+        _loaded = True
+
+
+def model_names() -> tuple[str, ...]:
+    _load_builders()
+    return tuple(MODEL_BUILDERS)
+
+
+def model_kind(name: str) -> str:
+    """"spiking" or "cnn"; ToolchainError for an unknown name."""
+    _load_builders()
+    check_model_name(name)
+    return MODEL_KINDS[name]
+
+
+def check_model_name(name: str) -> None:
+    _load_builders()
+    if name not in MODEL_BUILDERS:
+        raise ToolchainError(f"unknown model {name!r}; choose one of {', '.join(MODEL_BUILDERS)}")
+
+
+def build_model(model_config: dict):
+    """Build the network named by model_config["name"] (torch.nn.Module)."""
+    _load_builders()
+    name = model_config.get("name")
+    check_model_name(name)
+    return MODEL_BUILDERS[name](model_config)
+
+
+def __getattr__(attr: str):
+    # MODEL_NAMES is computed on first use so that importing the registry stays cheap.
+    if attr == "MODEL_NAMES":
+        return model_names()
+    raise AttributeError(attr)

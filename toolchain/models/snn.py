@@ -1,0 +1,150 @@
+"""Spiking classifiers: the paper's SNN and its hardware-deployable variant.
+
+Both are a SpikingJelly `activation_based` `torch.nn.Sequential` (`model.net`) in multi-step
+mode, input spikes/counts [T, N, C, H, W] -> output spikes [T, N, 2 * vote_size], plus a
+readout outside the net: vote = mean over each class's group of `vote_size` output neurons,
+rate = mean over all T (or the last step only, the paper's readout). The readout is kept
+outside `net` so that an exported NIR graph ends at the last LIF layer and every hardware
+target applies the same readout.
+
+`snn` follows the paper (after Fang et al. 2021, DVS128 Gesture): 5 x [Conv3x3 - BN - LIF -
+MaxPool2], Flatten - Dropout - Linear - LIF - Dropout - Linear - LIF. `snn-deployable` keeps
+only layers NIR and the Loihi/TrueNorth-style targets express: stride-2 convolution (or
+AvgPool2d) instead of max pooling, BN (folded into the conv at export), LIF with
+decay_input=False and hard reset to 0 (SpikingJelly H = V (1 - 1/tau) + X, Loihi's CUBA form).
+"""
+
+from __future__ import annotations
+
+import torch
+from spikingjelly.activation_based import functional, layer, neuron, surrogate
+from torch import nn
+
+from toolchain.errors import ToolchainError
+from toolchain.models import register
+from toolchain.models.common import BLOCKS, NUM_CLASSES, check_input_size, with_defaults
+
+READOUTS = ("all", "last")
+
+SNN_DEFAULTS: dict = {
+    "in_channels": 2,        # ON, OFF
+    "height": 144,
+    "width": 128,
+    "channels": 64,          # conv channels of every block (the paper's 64)
+    "hidden": 512,           # first linear layer's width (Fang et al.'s 512)
+    "vote_size": 10,         # output neurons per class, averaged by the vote
+    "readout": "all",        # "all": rate over every timestep; "last": the paper's last-step readout
+    "tau": 2.0,
+    "decay_input": True,     # SpikingJelly's default, as the paper's code
+    "plif": False,           # learnable tau (ParametricLIFNode)
+    "surrogate_alpha": 2.0,  # ATan surrogate g'(x) = alpha / (2 (1 + (pi/2 alpha x)^2))
+    "detach_reset": True,
+    "dropout": 0.5,
+}
+
+DEPLOYABLE_DEFAULTS: dict = dict(SNN_DEFAULTS, decay_input=False, pooling="stride", linear_bias=True)
+
+
+def vote_rates(spikes: torch.Tensor, vote_size: int, readout: str = "all") -> torch.Tensor:
+    """Class firing rates [N, 2] from output spikes [T, N, 2 * vote_size]."""
+    chosen = spikes if readout == "all" else spikes[-1:]
+    per_neuron = chosen.mean(0)                                # [N, 2 * vote_size]
+    return per_neuron.view(per_neuron.shape[0], NUM_CLASSES, vote_size).mean(-1)
+
+
+class SpikingVoteClassifier(nn.Module):
+    """`net` ([T, N, C, H, W] -> spikes [T, N, 2 * vote_size]) plus the vote readout.
+
+    forward takes the data layout [N, T, C, H, W] and returns class rates [N, 2]
+    (column 0 stop, column 1 drive). The net's state is reset before and after each call,
+    so batches never leak membrane potential into each other.
+    """
+
+    kind = "spiking"
+
+    def __init__(self, net: nn.Sequential, vote_size: int, readout: str = "all") -> None:
+        super().__init__()
+        if readout not in READOUTS:
+            raise ToolchainError(f"unknown readout {readout!r}; choose one of {', '.join(READOUTS)}")
+        self.net = net
+        self.vote_size = int(vote_size)
+        self.readout = readout
+        functional.set_step_mode(self.net, "m")
+
+    def output_spikes(self, x: torch.Tensor) -> torch.Tensor:
+        """[N, T, C, H, W] -> output spikes [T, N, 2 * vote_size]."""
+        functional.reset_net(self.net)
+        spikes = self.net(x.transpose(0, 1).contiguous())
+        functional.reset_net(self.net)
+        return spikes
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return vote_rates(self.output_spikes(x), self.vote_size, self.readout)
+
+
+def _neuron(config: dict) -> nn.Module:
+    common = dict(decay_input=config["decay_input"], v_threshold=1.0, v_reset=0.0,
+                  surrogate_function=surrogate.ATan(alpha=config["surrogate_alpha"]),
+                  detach_reset=config["detach_reset"])
+    if config["plif"]:
+        return neuron.ParametricLIFNode(init_tau=config["tau"], **common)
+    return neuron.LIFNode(tau=config["tau"], **common)
+
+
+def _head(config: dict, flat_features: int, bias: bool) -> list[nn.Module]:
+    return [layer.Flatten(),
+            layer.Dropout(config["dropout"]),
+            layer.Linear(flat_features, config["hidden"], bias=bias),
+            _neuron(config),
+            layer.Dropout(config["dropout"]),
+            layer.Linear(config["hidden"], NUM_CLASSES * config["vote_size"], bias=bias),
+            _neuron(config)]
+
+
+def _flat_features(body: list[nn.Module], in_channels: int, height: int, width: int) -> int:
+    probe = nn.Sequential(*body)
+    functional.set_step_mode(probe, "m")
+    with torch.no_grad():
+        out = probe(torch.zeros(1, 1, in_channels, height, width))
+    functional.reset_net(probe)
+    return int(out[0, 0].numel())
+
+
+def _build(config: dict, body: list[nn.Module], linear_bias: bool) -> SpikingVoteClassifier:
+    flat = _flat_features(body, config["in_channels"], config["height"], config["width"])
+    net = nn.Sequential(*body, *_head(config, flat, linear_bias))
+    return SpikingVoteClassifier(net, config["vote_size"], config["readout"])
+
+
+@register("snn", "spiking")
+def build_snn(model_config: dict) -> SpikingVoteClassifier:
+    """The paper's SNN: 5 x [Conv3x3 - BN - LIF - MaxPool2] + two spiking linear layers."""
+    config = with_defaults(model_config, SNN_DEFAULTS)
+    check_input_size("snn", config["height"], config["width"], BLOCKS)
+    body: list[nn.Module] = []
+    c_in = config["in_channels"]
+    for _ in range(BLOCKS):
+        body += [layer.Conv2d(c_in, config["channels"], 3, padding=1, bias=False),
+                 layer.BatchNorm2d(config["channels"]), _neuron(config), layer.MaxPool2d(2)]
+        c_in = config["channels"]
+    return _build(config, body, linear_bias=False)
+
+
+@register("snn-deployable", "spiking")
+def build_snn_deployable(model_config: dict) -> SpikingVoteClassifier:
+    """Hardware-expressible SNN: 5 x [Conv3x3 stride 2 - BN - LIF] (or Conv - BN - LIF - AvgPool2)."""
+    config = with_defaults(model_config, DEPLOYABLE_DEFAULTS)
+    if config["pooling"] not in ("stride", "avgpool"):
+        raise ToolchainError(f"snn-deployable: pooling must be 'stride' or 'avgpool', got {config['pooling']!r}")
+    check_input_size("snn-deployable", config["height"], config["width"], BLOCKS)
+    body: list[nn.Module] = []
+    c_in = config["in_channels"]
+    for _ in range(BLOCKS):
+        if config["pooling"] == "stride":
+            body += [layer.Conv2d(c_in, config["channels"], 3, stride=2, padding=1, bias=False),
+                     layer.BatchNorm2d(config["channels"]), _neuron(config)]
+        else:
+            body += [layer.Conv2d(c_in, config["channels"], 3, padding=1, bias=False),
+                     layer.BatchNorm2d(config["channels"]), _neuron(config), layer.AvgPool2d(2)]
+        c_in = config["channels"]
+    return _build(config, body, linear_bias=config["linear_bias"])
