@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench clean lava-env
 
 venv: $(STAMP)
 
@@ -20,10 +20,32 @@ $(STAMP): pyproject.toml Makefile
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/snn-deploy demo --out runs/demo
+	$(VENV)/bin/snn-deploy demo --out runs/demo --force
 
-test: $(STAMP)
+test: $(STAMP) lava-env
 	$(PY) -m pytest -n 2 -q tests
+
+# Lava reference venv for the Loihi conformance tests (lava-nc/lava-dl need Python 3.10, numpy<2,
+# torch 2.3: about 3 GB of wheels). It lives outside the checkout, keyed by the pins, so every
+# clone and CI run reuses it. LAVA_PYTHON=/path/to/python3.10 overrides the search (PATH, pyenv).
+LAVA_PINS   := lava-0.10.0-dl-0.6.0
+LAVA_VENV   ?= $(or $(SNN_DEPLOY_LAVA_VENV),$(or $(XDG_CACHE_HOME),$(HOME)/.cache)/snn-deploy/$(LAVA_PINS))
+LAVA_PYTHON ?= $(shell command -v python3.10 2>/dev/null || ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10.*/bin/python3.10 2>/dev/null | tail -n 1)
+
+lava-env:
+	@if [ -f "$(LAVA_VENV)/.complete" ]; then echo "Lava venv ready: $(LAVA_VENV)"; \
+	elif [ -z "$(LAVA_PYTHON)" ] || ! "$(LAVA_PYTHON)" -c 'import sys; assert sys.version_info[:2] == (3, 10)' 2>/dev/null; then \
+	  echo "lava-env: no Python 3.10 found (set LAVA_PYTHON=...); Lava conformance tests will be skipped"; \
+	else \
+	  echo "lava-env: building $(LAVA_VENV) with $(LAVA_PYTHON) (downloads about 3 GB)"; \
+	  rm -rf "$(LAVA_VENV).tmp.$$$$" && mkdir -p "$$(dirname "$(LAVA_VENV)")" && \
+	  "$(LAVA_PYTHON)" -m venv "$(LAVA_VENV).tmp.$$$$" && \
+	  "$(LAVA_VENV).tmp.$$$$/bin/python" -m pip install --quiet --upgrade pip && \
+	  "$(LAVA_VENV).tmp.$$$$/bin/python" -m pip install --quiet lava-nc==0.10.0 lava-dl==0.6.0 'numpy<2' torch==2.3.1 && \
+	  "$(LAVA_VENV).tmp.$$$$/bin/python" -c 'import lava.lib.dl.netx, lava.proc.lif.process' && \
+	  touch "$(LAVA_VENV).tmp.$$$$/.complete" && \
+	  { [ -f "$(LAVA_VENV)/.complete" ] && rm -rf "$(LAVA_VENV).tmp.$$$$" || { rm -rf "$(LAVA_VENV)"; mv "$(LAVA_VENV).tmp.$$$$" "$(LAVA_VENV)"; }; } ; \
+	fi
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(PY) $$b || exit 1; done

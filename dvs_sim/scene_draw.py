@@ -66,18 +66,23 @@ def polygon(points: list[tuple[float, float]], width: int, height: int) -> Patch
     if b is None:
         return None
     ix0, iy0, ix1, iy1 = b
-    px = np.arange(ix0, ix1, dtype=np.float64)[None, :] + 0.5
-    py = np.arange(iy0, iy1, dtype=np.float64)[:, None] + 0.5
-    area = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+    px = np.arange(ix0, ix1, dtype=np.float32)[None, :] + 0.5
+    py = np.arange(iy0, iy1, dtype=np.float32)[:, None] + 0.5
+    nxt = np.roll(pts, -1, axis=0)
+    area = float(np.sum(pts[:, 0] * nxt[:, 1] - nxt[:, 0] * pts[:, 1]))
     sign = 1.0 if area > 0 else -1.0
-    dist = np.full((iy1 - iy0, ix1 - ix0), np.inf)
-    for (ax, ay), (bx, by) in zip(pts, np.roll(pts, -1, axis=0)):
+    dist = None
+    for (ax, ay), (bx, by) in zip(pts.tolist(), nxt.tolist()):
         ex, ey = bx - ax, by - ay
-        norm = np.hypot(ex, ey)
+        norm = (ex * ex + ey * ey) ** 0.5
         if norm < 1e-9:
             continue
         # signed distance to the edge line, positive inside
-        dist = np.minimum(dist, sign * (ex * (py - ay) - ey * (px - ax)) / norm)
+        a, b = sign * ex / norm, -sign * ey / norm
+        d = (py * a - ay * a) + (px * b - ax * b)
+        dist = d if dist is None else np.minimum(dist, d)
+    if dist is None:
+        return None
     cov = np.clip(dist + 0.5, 0, 1)
     return Patch(iy0, ix0, cov.astype(np.float32))
 
@@ -107,15 +112,18 @@ def paint(img: np.ndarray, patch: Patch | None, colour, alpha: float | np.ndarra
 
 
 def add_glow(img: np.ndarray, cx: float, cy: float, sigma: float, colour, gain: float,
-             reach: float = 3.0) -> None:
-    """Additive Gaussian halo (light scattered in the lens and the air) around (cx, cy)."""
+             reach: float = 3.0, sigma_y: float | None = None) -> None:
+    """Additive Gaussian halo (light scattered in the lens and the air) around (cx, cy).
+
+    `sigma_y` (default `sigma`) stretches it vertically, as a light's streak on a wet road.
+    """
     h, w = img.shape[:2]
-    r = reach * sigma
-    b = _box(cx - r, cy - r, cx + r, cy + r, w, h)
+    sig_y = sigma if sigma_y is None else sigma_y
+    b = _box(cx - reach * sigma, cy - reach * sig_y, cx + reach * sigma, cy + reach * sig_y, w, h)
     if b is None or gain <= 0:
         return
     ix0, iy0, ix1, iy1 = b
     xs = (np.arange(ix0, ix1, dtype=np.float32) + 0.5 - cx) / sigma
-    ys = (np.arange(iy0, iy1, dtype=np.float32) + 0.5 - cy) / sigma
+    ys = (np.arange(iy0, iy1, dtype=np.float32) + 0.5 - cy) / sig_y
     g = np.exp(-0.5 * ys[:, None] ** 2) * np.exp(-0.5 * xs[None, :] ** 2)
     img[iy0:iy1, ix0:ix1] += (gain * g)[..., None] * np.asarray(colour, dtype=np.float32)

@@ -51,8 +51,8 @@ def fractal_noise(rng: np.random.Generator, height: int, width: int, cells: floa
 
 def hash_uniform(keys: np.ndarray, salt: int) -> np.ndarray:
     """float64 in [0, 1) from integer keys: a splitmix64 counter hash, the same on every machine."""
-    z = (keys.astype(np.uint64) + np.uint64(salt) * np.uint64(0x9E3779B97F4A7C15))
     with np.errstate(over="ignore"):
+        z = keys.astype(np.uint64) + np.uint64(salt) * np.uint64(0x9E3779B97F4A7C15)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         z = z ^ (z >> np.uint64(31))

@@ -150,6 +150,9 @@ def save_graph(graph: nir.NIRGraph, path: str | Path) -> Path:
     os.close(fd)
     try:
         nir.write(tmp, graph)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; the result is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -533,3 +536,17 @@ def uniform_value(array: Iterable[float] | np.ndarray) -> float | None:
         return None
     first = values.reshape(-1)[0]
     return float(first) if np.all(values == first) else None
+
+
+def graph_summary(graph: nir.NIRGraph) -> dict:
+    """Nodes (name, type, shapes, parameter count), node-type counts and totals, JSON-ready."""
+    rows = node_summary(graph)
+    neurons = sum(int(np.prod(row["output_shape"])) for row in rows if row["type"] in NEURON_TYPES)
+    types: dict[str, int] = {}
+    for row in rows:
+        types[row["type"]] = types.get(row["type"], 0) + 1
+    inputs = [row["output_shape"] for row in rows if row["type"] == "Input"]
+    outputs = [row["input_shape"] for row in rows if row["type"] == "Output"]
+    return {"nodes": rows, "node_types": types, "n_nodes": len(rows), "n_edges": len(graph.edges),
+            "parameters": sum(row["parameters"] for row in rows), "neurons": neurons,
+            "input_shapes": inputs, "output_shapes": outputs}

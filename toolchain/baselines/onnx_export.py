@@ -32,12 +32,19 @@ class Agreement:
     """onnxruntime against torch eager on the same inputs."""
 
     max_abs_diff: float
+    max_abs_expected: float
     samples: int
     atol: float
+    rtol: float
+
+    @property
+    def tolerance(self) -> float:
+        """Float32 kernels reorder sums: allow atol plus rtol of the largest output."""
+        return self.atol + self.rtol * self.max_abs_expected
 
     @property
     def ok(self) -> bool:
-        return self.max_abs_diff <= self.atol
+        return self.max_abs_diff <= self.tolerance
 
 
 @contextlib.contextmanager
@@ -98,7 +105,8 @@ def run_session(session, inputs: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
-def check_agreement(model: torch.nn.Module, session, inputs: np.ndarray, atol: float = 1e-4) -> Agreement:
+def check_agreement(model: torch.nn.Module, session, inputs: np.ndarray, atol: float = 1e-4,
+                    rtol: float = 1e-4) -> Agreement:
     """Largest |onnxruntime - torch| over the outputs of `inputs` [N, T, C, H, W]."""
     model.eval()
     expected = model(torch.from_numpy(np.ascontiguousarray(inputs, dtype=np.float32))).numpy()
@@ -106,4 +114,5 @@ def check_agreement(model: torch.nn.Module, session, inputs: np.ndarray, atol: f
     if got.shape != expected.shape:
         raise ToolchainError(f"onnxruntime output shape {list(got.shape)} differs from torch's {list(expected.shape)}")
     return Agreement(max_abs_diff=float(np.max(np.abs(got - expected))) if got.size else 0.0,
-                     samples=int(len(inputs)), atol=float(atol))
+                     max_abs_expected=float(np.max(np.abs(expected))) if expected.size else 0.0,
+                     samples=int(len(inputs)), atol=float(atol), rtol=float(rtol))

@@ -35,6 +35,7 @@ class Timing:
     mean_s: float
     min_s: float
     machine: str
+    load_avg_1min: float = -1.0   # other work on the machine while timing (os.getloadavg)
 
     @property
     def throughput_per_s(self) -> float:
@@ -72,9 +73,17 @@ def machine_description(device: str, threads: int) -> str:
     return cpu
 
 
+def load_average() -> float:
+    """1-minute load average: timings taken beside other busy processes are not comparable."""
+    try:
+        return float(os.getloadavg()[0])
+    except OSError:
+        return -1.0
+
+
 def _summary(seconds: np.ndarray) -> dict[str, float]:
     return {"median_s": float(np.median(seconds)), "p90_s": float(np.percentile(seconds, 90)),
-            "mean_s": float(seconds.mean()), "min_s": float(seconds.min())}
+            "mean_s": float(seconds.mean()), "min_s": float(seconds.min()), "load_avg_1min": load_average()}
 
 
 def time_cpu(call: Callable[[], object], runs: int, warmup: int) -> np.ndarray:

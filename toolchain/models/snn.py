@@ -104,9 +104,11 @@ def _head(config: dict, flat_features: int, bias: bool) -> list[nn.Module]:
 def _flat_features(body: list[nn.Module], in_channels: int, height: int, width: int) -> int:
     probe = nn.Sequential(*body)
     functional.set_step_mode(probe, "m")
+    probe.eval()    # batch statistics of a single probe sample would be undefined
     with torch.no_grad():
         out = probe(torch.zeros(1, 1, in_channels, height, width))
     functional.reset_net(probe)
+    probe.train()
     return int(out[0, 0].numel())
 
 

@@ -1,0 +1,332 @@
+"""Scene parameters: every random draw of one sequence, and the camera geometry they imply.
+
+World coordinates (metres): X to the right of the camera, Y up from the road, Z ahead along the
+road. The camera is a pinhole at height `cam_height_m` looking along +Z with no roll; a ground
+or object point (X, Y, Z) appears at column cx + f X / Z and row yh + f (h - Y) / Z.
+
+The ego car creeps along +Z at `ego_speed_mps`; the renderer models it as a zoom about the
+vanishing point by s(t) = Z_ref / (Z_ref - v t) with Z_ref the traffic light's depth, so the
+light itself moves exactly as it would. Camera shake is a smooth sum of two sines per axis.
+
+Clutter is stored as tuples of plain numbers (layouts documented at each field) so a
+`SceneParams` goes to JSON or HDF5 attributes and back unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import numpy as np
+
+from dvs_sim.errors import DataError
+from dvs_sim.weather import get_weather
+
+CAR_COLOURS = ((0.72, 0.08, 0.07), (0.92, 0.92, 0.90), (0.07, 0.07, 0.08), (0.62, 0.64, 0.66),
+               (0.12, 0.22, 0.55), (0.10, 0.30, 0.18), (0.85, 0.70, 0.10), (0.45, 0.28, 0.18))
+WALL_COLOURS = ((0.86, 0.80, 0.68), (0.93, 0.92, 0.88), (0.66, 0.36, 0.26), (0.62, 0.62, 0.60),
+                (0.78, 0.70, 0.55), (0.55, 0.47, 0.40))
+ROOF_COLOURS = ((0.55, 0.20, 0.15), (0.30, 0.30, 0.32), (0.42, 0.28, 0.20), (0.62, 0.30, 0.22))
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """One sequence's scene. Pixel fields are for this (width, height); times in seconds."""
+
+    width: int
+    height: int
+    weather: str
+    seed: int                      # seeds the textures and rain, which are not stored draw by draw
+    change_time_s: float | None    # moment the light turns red -> green; None = stays red
+    light_box: tuple[int, int, int, int]   # (x0, y0, x1, y1) housing bbox over the whole sequence
+    duration_s: float
+    # camera
+    focal_px: float
+    vp_x: float
+    horizon_y: float
+    cam_height_m: float
+    ego_speed_mps: float           # 0 = stopped
+    shake_px: tuple[float, float]  # amplitude along x, y
+    shake_freqs_hz: tuple[float, float, float, float]   # x1, x2, y1, y2
+    shake_phases: tuple[float, float, float, float]
+    # road layout (X of lines, Z of the cross street)
+    right_kerb_x_m: float
+    centre_line_x_m: float
+    left_kerb_x_m: float
+    sidewalk_m: float
+    cross_near_z_m: float
+    cross_far_z_m: float
+    crosswalk: bool
+    # the traffic light (housing centre X, depth Z, top height, size)
+    light_x_m: float
+    light_z_m: float
+    light_top_m: float
+    housing_w_m: float
+    housing_h_m: float
+    far_light: tuple[float, ...]   # () or (x_m, z_m, top_m): a second light across the junction
+    # clutter
+    side_buildings: tuple[tuple[float, ...], ...]   # (x_m, z0_m, z1_m, height_m, wall rgb, roof rgb)
+    front_buildings: tuple[tuple[float, ...], ...]  # (x0_m, x1_m, z_m, height_m, roof_m, wall rgb, roof rgb)
+    trees: tuple[tuple[float, ...], ...]            # (x_m, z_m, height_m, crown_m, conifer, sway_m, sway_hz, phase)
+    street_lamps: tuple[tuple[float, ...], ...]     # (x_m, z_m, height_m, arm_dir)
+    fence_x_m: float | None                         # picket fence along the right sidewalk
+    parked_cars: tuple[tuple[float, ...], ...]      # (x_m, z_m, width_m, height_m, rgb): seen from behind
+    # agents
+    cars: tuple[tuple[float, ...], ...]             # (lane_z_m, x_mid_m, speed_mps, length_m, height_m, rgb)
+    oncoming: tuple[tuple[float, ...], ...]         # (x_m, z_mid_m, speed_mps, width_m, height_m, rgb)
+    pedestrians: tuple[tuple[float, ...], ...]      # (z_m, x_mid_m, speed_mps, height_m, top rgb, legs rgb, phase)
+
+    def __post_init__(self) -> None:
+        if self.width < 32 or self.height < 32:
+            raise DataError(f"scene size {self.width}x{self.height} is too small (at least 32x32)")
+        get_weather(self.weather)
+        x0, y0, x1, y1 = self.light_box
+        if not (0 <= x0 < x1 <= self.width and 0 <= y0 < y1 <= self.height):
+            raise DataError(f"light_box {self.light_box} lies outside the {self.width}x{self.height} image")
+
+    def to_dict(self) -> dict:
+        """Plain JSON-compatible dict (tuples become lists)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SceneParams":
+        names = [f.name for f in fields(cls)]
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise DataError(f"scene parameters lack {', '.join(missing)}")
+        return cls(**{n: _tuplify(d[n]) for n in names})
+
+
+def _tuplify(v):
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return tuple(_tuplify(x) for x in v)
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+@dataclass(frozen=True)
+class Camera:
+    f: float
+    cx: float
+    yh: float
+    h: float
+
+    def x(self, X, Z):
+        return self.cx + self.f * X / Z
+
+    def y(self, Y, Z):
+        return self.yh + self.f * (self.h - Y) / Z
+
+
+def camera_of(p: SceneParams) -> Camera:
+    return Camera(p.focal_px, p.vp_x, p.horizon_y, p.cam_height_m)
+
+
+def zoom_at(p: SceneParams, t_s: float) -> float:
+    """Ego-motion zoom about the vanishing point at time t (1 when stopped)."""
+    if p.ego_speed_mps <= 0:
+        return 1.0
+    return p.light_z_m / max(p.light_z_m - p.ego_speed_mps * t_s, 0.25 * p.light_z_m)
+
+
+def shake_at(p: SceneParams, t_s: float) -> tuple[float, float]:
+    """Camera shake (dx, dy) in pixels at time t."""
+    ax, ay = p.shake_px
+    f, ph = p.shake_freqs_hz, p.shake_phases
+    dx = ax * (0.65 * math.sin(2 * math.pi * f[0] * t_s + ph[0]) + 0.35 * math.sin(2 * math.pi * f[1] * t_s + ph[1]))
+    dy = ay * (0.65 * math.sin(2 * math.pi * f[2] * t_s + ph[2]) + 0.35 * math.sin(2 * math.pi * f[3] * t_s + ph[3]))
+    return dx, dy
+
+
+def housing_rect(p: SceneParams) -> tuple[float, float, float, float]:
+    """The housing's (x0, y0, x1, y1) in the reference view (t = 0, no shake), in pixels."""
+    cam = camera_of(p)
+    z = p.light_z_m
+    return (cam.x(p.light_x_m - p.housing_w_m / 2, z), cam.y(p.light_top_m, z),
+            cam.x(p.light_x_m + p.housing_w_m / 2, z), cam.y(p.light_top_m - p.housing_h_m, z))
+
+
+def _light_box(p: SceneParams) -> tuple[int, int, int, int]:
+    """Pixel bbox covering the housing at every moment of the sequence (zoom and shake included)."""
+    x0, y0, x1, y1 = housing_rect(p)
+    sx, sy = p.shake_px
+    xs, ys = [], []
+    for s in (zoom_at(p, 0.0), zoom_at(p, p.duration_s)):
+        for x in (x0, x1):
+            xs.append(p.vp_x + s * (x - p.vp_x))
+        for y in (y0, y1):
+            ys.append(p.horizon_y + s * (y - p.horizon_y))
+    bx0 = max(int(math.floor(min(xs) - sx)), p.width // 2)
+    bx1 = min(int(math.ceil(max(xs) + sx)), p.width)
+    by0 = max(int(math.floor(min(ys) - sy)), 0)
+    by1 = min(int(math.ceil(max(ys) + sy)), p.height)
+    return bx0, by0, bx1, by1
+
+
+def _colour(rng: np.random.Generator, palette) -> tuple[float, float, float]:
+    c = np.asarray(palette[rng.integers(len(palette))]) * rng.uniform(0.9, 1.08)
+    return tuple(float(v) for v in np.clip(c, 0, 1))
+
+
+def _r(x: float) -> float:
+    return float(round(x, 4))
+
+
+def sample_scene(rng: np.random.Generator, weather: str, width: int = 512, height: int = 288,
+                 change_time_s: float | None = None, duration_s: float = 1.0, *,
+                 agents: bool = True, shake: bool = True, ego_motion: bool | None = None) -> SceneParams:
+    """Draw one sequence's scene from `rng` (same rng state, same parameters).
+
+    agents=False removes crossing cars, oncoming cars, pedestrians and the sway of trees;
+    shake=False holds the camera still; ego_motion True/False forces creeping/stopped
+    (None: stopped or creeping at random).
+    """
+    get_weather(weather)
+    if width < 32 or height < 32:
+        raise DataError(f"scene size {width}x{height} is too small (at least 32x32)")
+    if duration_s <= 0:
+        raise DataError(f"duration_s must be > 0, got {duration_s}")
+    k = width / 512.0
+    seed = int(rng.integers(0, 2 ** 31 - 1))
+    focal = width / 2 * rng.uniform(0.95, 1.05)          # about CARLA's default 90 degree field of view
+    vp_x = width / 2 + rng.uniform(-0.03, 0.03) * width
+    horizon = height * rng.uniform(0.49, 0.54)
+    cam_h = rng.uniform(1.7, 2.4)
+    creeping = bool(rng.random() < 0.5) if ego_motion is None else bool(ego_motion)
+    ego_speed = rng.uniform(0.3, 1.5) if creeping else 0.0
+    shake_amp = (rng.uniform(0.3, 2.0) * k, rng.uniform(0.2, 1.2) * k) if shake else (0.0, 0.0)
+    shake_f = tuple(_r(v) for v in rng.uniform(0.6, 3.5, 4))
+    shake_ph = tuple(_r(v) for v in rng.uniform(0, 2 * math.pi, 4))
+
+    right_kerb = rng.uniform(1.6, 2.8)
+    centre = right_kerb - rng.uniform(3.6, 5.0)
+    left_kerb = centre - rng.uniform(3.6, 6.0)
+    sidewalk = rng.uniform(2.0, 3.5)
+
+    # The light: housing 8-16 px wide at 512 x 288 (CARLA's are about that), on the right corner.
+    housing_w = rng.uniform(0.45, 0.65)
+    housing_h = housing_w * rng.uniform(2.3, 2.8)
+    z_light = focal * housing_w / (rng.uniform(9.0, 15.0) * k)
+    x_light = right_kerb + rng.uniform(0.5, 2.0)
+    min_x = (width / 2 + 3 * k - vp_x) * z_light / focal + housing_w / 2 + 0.2
+    x_light = max(x_light, min_x)
+    top = rng.uniform(4.2, 5.3)
+    top = min(top, cam_h + (horizon - 6 * k) * z_light / focal)   # keep the housing inside the frame
+    cross_near = z_light + rng.uniform(0.8, 2.5)
+    cross_far = cross_near + rng.uniform(8.0, 12.0)
+    far_light = ((_r(left_kerb - rng.uniform(0.5, 1.5)), _r(cross_far + rng.uniform(0.5, 2.0)),
+                  _r(rng.uniform(4.2, 5.0))) if rng.random() < 0.6 else ())
+
+    cam = Camera(focal, vp_x, horizon, cam_h)
+    hx0, hy0 = cam.x(x_light - housing_w / 2, z_light), cam.y(top, z_light)
+    hx1, hy1 = cam.x(x_light + housing_w / 2, z_light), cam.y(top - housing_h, z_light)
+    guard = (hx0 - 6 * k, hy0 - 6 * k, hx1 + 6 * k, hy1 + 6 * k)
+
+    def hides_light(x0: float, y0: float, x1: float, y1: float, z: float) -> bool:
+        return z < z_light + 0.5 and not (x1 < guard[0] or x0 > guard[2] or y1 < guard[1] or y0 > guard[3])
+
+    side_buildings = []
+    for side in (-1, 1):
+        z = rng.uniform(3.0, 10.0)
+        while z < 90:
+            length = rng.uniform(8, 22)
+            if rng.random() < 0.75 and not (z < cross_far and z + length > cross_near):
+                kerb = left_kerb if side < 0 else right_kerb
+                x = kerb + side * (sidewalk + rng.uniform(2.0, 9.0))
+                side_buildings.append((_r(x), _r(z), _r(z + length), _r(rng.uniform(4.0, 9.0)),
+                                       *_colour(rng, WALL_COLOURS), *_colour(rng, ROOF_COLOURS)))
+            z += length + rng.uniform(2, 12)
+    front_buildings = []
+    for _ in range(int(rng.integers(2, 6))):
+        z = cross_far + rng.uniform(4.0, 25.0)
+        w = rng.uniform(6, 14)
+        if rng.random() < 0.5:
+            x1 = left_kerb - rng.uniform(1.5, 12.0)
+            x0 = x1 - w
+        else:
+            x0 = right_kerb + rng.uniform(1.5, 12.0)
+            x1 = x0 + w
+        front_buildings.append((_r(x0), _r(x1), _r(z), _r(rng.uniform(3.5, 8.0)), _r(rng.uniform(1.5, 3.5)),
+                                *_colour(rng, WALL_COLOURS), *_colour(rng, ROOF_COLOURS)))
+
+    trees = []
+    for _ in range(int(rng.integers(6, 15))):
+        side = -1 if rng.random() < 0.5 else 1
+        kerb = left_kerb if side < 0 else right_kerb
+        x = kerb + side * rng.uniform(0.8, sidewalk + 5.0)
+        z = rng.uniform(4.0, 70.0)
+        if cross_near - 1 < z < cross_far + 1 and side * x < side * kerb + sidewalk:
+            z = cross_far + rng.uniform(2, 10)
+        height_m = rng.uniform(5.0, 12.0)
+        crown = height_m * rng.uniform(0.22, 0.35)
+        conifer = float(rng.random() < 0.45)
+        cx_, cw = cam.x(x, z), focal * crown / z
+        if hides_light(cx_ - cw, cam.y(height_m, z), cx_ + cw, cam.y(0, z), z):
+            continue
+        sway = rng.uniform(0.05, 0.25) if (agents and z < 30 and rng.random() < 0.7) else 0.0
+        trees.append((_r(x), _r(z), _r(height_m), _r(crown), conifer, _r(sway),
+                      _r(rng.uniform(0.3, 1.1)), _r(rng.uniform(0, 2 * math.pi))))
+
+    street_lamps = []
+    for _ in range(int(rng.integers(1, 4))):
+        side = -1 if rng.random() < 0.5 else 1
+        kerb = left_kerb if side < 0 else right_kerb
+        x, z, hgt = kerb + side * rng.uniform(0.3, 0.8), rng.uniform(6.0, 45.0), rng.uniform(6.5, 8.5)
+        lx = cam.x(x, z)
+        if hides_light(lx - 3 * focal * 1.8 / z, cam.y(hgt + 0.5, z), lx + 3 * focal * 1.8 / z, cam.y(0, z), z):
+            continue
+        street_lamps.append((_r(x), _r(z), _r(hgt), float(-side)))
+
+    fence = _r(right_kerb + sidewalk + rng.uniform(0.1, 0.6)) if rng.random() < 0.5 else None
+    parked = []
+    if rng.random() < 0.5:
+        z = rng.uniform(8.0, cross_near - 4.0) if cross_near > 13 else cross_far + rng.uniform(4, 15)
+        x = left_kerb + rng.uniform(1.0, 1.3)
+        parked.append((_r(x), _r(z), _r(rng.uniform(1.7, 1.9)), _r(rng.uniform(1.4, 1.6)), *_colour(rng, CAR_COLOURS)))
+
+    cars, oncoming, pedestrians = [], [], []
+    if agents:
+        lanes = (cross_near + 0.3 * (cross_far - cross_near), cross_near + 0.7 * (cross_far - cross_near))
+        for _ in range(int(rng.integers(0, 4))):
+            lane = int(rng.integers(2))
+            speed = rng.uniform(3.0, 10.0) * (1 if lane == 0 else -1)   # right-hand traffic
+            z = lanes[lane]
+            cars.append((_r(z), _r(rng.uniform(-0.9, 0.9) * z * width / (2 * focal)), _r(speed),
+                         _r(rng.uniform(3.8, 4.8)), _r(rng.uniform(1.35, 1.65)), *_colour(rng, CAR_COLOURS)))
+        if rng.random() < 0.4:
+            oncoming.append((_r(0.5 * (centre + left_kerb)), _r(rng.uniform(cross_near, cross_far + 30)),
+                             _r(rng.uniform(2.0, 9.0)), _r(rng.uniform(1.7, 1.9)), _r(rng.uniform(1.4, 1.6)),
+                             *_colour(rng, CAR_COLOURS)))
+        for _ in range(int(rng.integers(0, 4))):
+            z = (cross_near - 1.6) if rng.random() < 0.6 else (cross_far + 1.5)
+            speed = rng.uniform(0.8, 1.7) * (1 if rng.random() < 0.5 else -1)
+            x_mid = rng.uniform(left_kerb - 1.0, right_kerb + 1.0)
+            pedestrians.append((_r(z), _r(x_mid), _r(speed), _r(rng.uniform(1.55, 1.9)),
+                                *_colour(rng, CAR_COLOURS), *_colour(rng, CAR_COLOURS[2:6]),
+                                _r(rng.uniform(0, 2 * math.pi))))
+
+    draft = dict(
+        width=int(width), height=int(height), weather=weather, seed=seed,
+        change_time_s=None if change_time_s is None else float(change_time_s),
+        light_box=(width // 2, 0, width, height), duration_s=float(duration_s),
+        focal_px=_r(focal), vp_x=_r(vp_x), horizon_y=_r(horizon), cam_height_m=_r(cam_h),
+        ego_speed_mps=_r(ego_speed), shake_px=(_r(shake_amp[0]), _r(shake_amp[1])),
+        shake_freqs_hz=shake_f, shake_phases=shake_ph,
+        right_kerb_x_m=_r(right_kerb), centre_line_x_m=_r(centre), left_kerb_x_m=_r(left_kerb),
+        sidewalk_m=_r(sidewalk), cross_near_z_m=_r(cross_near), cross_far_z_m=_r(cross_far),
+        crosswalk=bool(rng.random() < 0.6),
+        light_x_m=_r(x_light), light_z_m=_r(z_light), light_top_m=_r(top),
+        housing_w_m=_r(housing_w), housing_h_m=_r(housing_h), far_light=far_light,
+        side_buildings=tuple(side_buildings), front_buildings=tuple(front_buildings),
+        trees=tuple(trees), street_lamps=tuple(street_lamps), fence_x_m=fence,
+        parked_cars=tuple(parked), cars=tuple(cars), oncoming=tuple(oncoming),
+        pedestrians=tuple(pedestrians),
+    )
+    draft = _tuplify_dict(draft)
+    params = SceneParams(**draft)
+    return replace(params, light_box=_light_box(params))
+
+
+def _tuplify_dict(d: dict) -> dict:
+    return {k: (_tuplify(v) if isinstance(v, (list, tuple)) else v) for k, v in d.items()}

@@ -1,0 +1,65 @@
+"""The integer network a Loihi simulator runs: one `QLayer` per synapse + CUBA neuron block.
+
+This is the state layout of Lava's bit-accurate models (lava-nc/lava 0.10, proc/lif/models.py,
+proc/dense/models.py, proc/conv/models.py) and of lava-dl netx blocks:
+- dense: a_in = shift(W @ s, weight_exp) with W int [out, in] (Lava Dense, after its clip/truncate);
+- conv:  a_in = clamp24(conv(s, W)) with W int [Cout, Cin/groups, kh, kw] (Lava Conv; no exponent);
+- neuron: 24-bit u (wraps), 24-bit v (clips), 12-bit du/dv, 17-bit vth, bias_mant << bias_exp.
+Layouts: conv inputs/outputs are [C, H, W] (PyTorch order, as in the netx file); dense [features],
+a dense layer after a conv flattens [C, H, W] in C order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class QLayer:
+    name: str                              # synapse node name (NIR) or "layer/<i>" (netx)
+    neuron_name: str                       # neuron node name
+    kind: str                              # "dense" | "conv"
+    input_shape: tuple[int, ...]           # [C, H, W] or [features]
+    output_shape: tuple[int, ...]          # [C, H, W] or [features]
+    weight: np.ndarray                     # int64, as the synapse model applies it
+    weight_exp: int = 0                    # dense only: Lava Dense shift of the accumulated sum
+    bias: np.ndarray | None = None         # int64 bias mantissa, per output neuron (flat) or None
+    bias_exp: int = 6
+    du: int = 4095
+    dv: int = 0
+    vth: int = 1
+    stride: tuple[int, int] = (1, 1)
+    padding: tuple[int, int] = (0, 0)
+    dilation: tuple[int, int] = (1, 1)
+    groups: int = 1
+    mantissa_exp: int = 0                  # exponent of the stored 8-bit mantissa (memory, report)
+    scale: float = 1.0                     # a_in units per float voltage unit (quantizer's choice)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_in(self) -> int:
+        return int(np.prod(self.input_shape))
+
+    @property
+    def n_out(self) -> int:
+        return int(np.prod(self.output_shape))
+
+    def effective_bias(self) -> np.ndarray:
+        """Bias added to v each step (v units), int64 [n_out]."""
+        if self.bias is None:
+            return np.zeros(self.n_out, np.int64)
+        b = np.broadcast_to(np.asarray(self.bias, np.int64).reshape(-1), (self.n_out,))
+        return (b << self.bias_exp) if self.bias_exp >= 0 else (b >> -self.bias_exp)
+
+
+@dataclass
+class QNetwork:
+    layers: list[QLayer]
+    input_shape: tuple[int, ...]
+    metadata: dict = field(default_factory=dict)   # dt, timesteps, vote_size, input_encoding, model
+
+    @property
+    def output_size(self) -> int:
+        return self.layers[-1].n_out

@@ -1,0 +1,288 @@
+"""lava-dl netx HDF5 networks: write a `QNetwork` as a `.net` file and read `.net` files back.
+
+File layout (lava-nc/lava-dl 0.6, src/lava/lib/dl/netx/hdf5.py and utils.py): groups layer/0..n-1,
+each with `type` (S10: input | conv | dense | flatten), `shape` ([C, H, W] or [features]; netx
+reverses it to Lava's [x, y, f]), `weight` (conv [Cout, Cin/groups, kh, kw], dense [out, in]: the
+PyTorch layouts; netx flips and transposes conv kernels for Lava), `bias`, `stride`, `padding`,
+`dilation` ([y, x]), `groups`, and `neuron/{type: CUBA, iDecay, vDecay, vThMant, refDelay,
+gradedSpike}`. For CUBA, netx runs Lava's LIF with du = iDecay - 1, dv = vDecay, vth = vThMant,
+bias_mant = bias, bias_exp = 6.
+
+Reading applies what netx and Lava do to the numbers, so that our simulator of a file equals
+Lava's run of it: dense weights go through netx's `optimize_weight_bits` and Lava Dense's
+clip/truncate; conv weights are used as stored (Lava's Conv has no exponent and no clip) and
+its accumulated input wraps at 24 bits; an `input` layer with a neuron is a CUBA layer fed by the
+input spikes directly (a_in = spike, no synapse, so no delay).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from hw_targets.errors import TargetError
+from hw_targets.loihi.layers import QLayer, QNetwork
+
+NETX_TYPES = ("input", "conv", "dense", "flatten")
+
+
+# ---------------------------------------------------------------- Lava's weight handling
+
+
+def _netx_optimize(weight: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """lava-dl netx utils.optimize_weight_bits: (shifted weights, num_weight_bits, weight_exponent)."""
+    weight = np.asarray(weight, np.int64)
+    max_w, min_w = int(weight.max()), int(weight.min())
+    if max_w > 254 and min_w < 0:
+        weight = np.clip(weight, -256, 254)
+        max_w = int(weight.max())
+    if min_w < -256 and max_w > 0:
+        weight = np.clip(weight, -256, 254)
+        min_w = int(weight.min())
+    if max_w < 0:
+        signed, scale = 0, -256 / min_w
+    elif min_w >= 0:
+        if max_w == 0:
+            raise TargetError("netx dense layer has only zero weights (lava-dl cannot load it)")
+        signed, scale = 0, 255 / max_w
+    else:
+        signed = 1
+        pos = 127 / max_w if max_w != 0 else np.inf
+        scale = min(pos, -128 / min_w)
+    scale_bits = int(np.floor(np.log2(scale))) + signed
+    n = 8
+    while n > 0 and np.sum(np.abs(weight / 2 ** n - np.round(weight / 2 ** n))) != 0:
+        n -= 1
+    n -= signed
+    num_weight_bits = 8 - scale_bits - n
+    shifted = weight << scale_bits if scale_bits >= 0 else weight >> -scale_bits
+    return shifted, int(num_weight_bits), int(-scale_bits)
+
+
+def lava_dense_weights(weight: np.ndarray, num_weight_bits: int = 8) -> np.ndarray:
+    """The weights Lava's PyDenseModelBitAcc multiplies with: clip to 8 bits, truncate low bits.
+
+    Sign mode as Lava's determine_sign_mode: excitatory if min >= 0, inhibitory if max <= 0.
+    """
+    w = np.asarray(weight, np.int64).copy()
+    if w.min() >= 0:
+        mode = "exc"
+    elif w.max() <= 0:
+        mode = "inh"
+    else:
+        mode = "mixed"
+    if mode == "inh":
+        w = -w
+    w = np.clip(w, -256 if mode == "mixed" else 0, 255)
+    shift = 8 - num_weight_bits + (mode == "mixed")
+    w = (w >> shift) << shift
+    return -w if mode == "inh" else w
+
+
+# ---------------------------------------------------------------- writing
+
+
+def _type(group: h5py.Group, name: str) -> None:
+    group.create_dataset("type", (1,), "S10", name.encode("ascii"))
+
+
+def _neuron(group: h5py.Group, layer: QLayer) -> None:
+    neuron = group.create_group("neuron")
+    _type(neuron, "CUBA")
+    neuron.create_dataset("iDecay", data=np.int64(layer.du + 1))
+    neuron.create_dataset("vDecay", data=np.int64(layer.dv))
+    neuron.create_dataset("vThMant", data=np.int64(layer.vth))
+    neuron.create_dataset("refDelay", data=np.int64(1))
+    neuron.create_dataset("gradedSpike", data=np.bool_(False))
+
+
+def write_netx(net: QNetwork, path: str | Path) -> Path:
+    """Write `net` as a lava-dl netx HDF5 file, atomically (temp file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            root = f.create_group("layer")
+            idx = 0
+            group = root.create_group(str(idx))
+            _type(group, "input")
+            group.create_dataset("shape", data=np.asarray(net.input_shape, np.int64))
+            previous_conv = len(net.input_shape) == 3
+            for layer in net.layers:
+                if layer.kind == "identity":
+                    raise TargetError(f"layer {layer.name!r}: an input neuron layer is only read, not written")
+                if layer.kind == "dense" and previous_conv:
+                    idx += 1
+                    _type(root.create_group(str(idx)), "flatten")
+                idx += 1
+                group = root.create_group(str(idx))
+                _type(group, layer.kind)
+                group.create_dataset("shape", data=np.asarray(layer.output_shape, np.int64))
+                group.create_dataset("weight", data=np.asarray(layer.weight, np.int64))
+                if layer.bias is not None:
+                    bias = np.asarray(layer.bias, np.int64).reshape(-1)
+                    if layer.kind == "conv":
+                        per_channel = bias.reshape(layer.output_shape[0], -1)
+                        if np.any(per_channel != per_channel[:, :1]):
+                            raise TargetError(f"layer {layer.name!r}: conv bias varies within a channel")
+                        bias = per_channel[:, 0]
+                    group.create_dataset("bias", data=bias)
+                if layer.kind == "conv":
+                    group.create_dataset("stride", data=np.asarray(layer.stride, np.int64))
+                    group.create_dataset("padding", data=np.asarray(layer.padding, np.int64))
+                    group.create_dataset("dilation", data=np.asarray(layer.dilation, np.int64))
+                    group.create_dataset("groups", data=np.int64(layer.groups))
+                _neuron(group, layer)
+                previous_conv = layer.kind == "conv"
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _str(value) -> str:
+    value = value[()]
+    if isinstance(value, np.ndarray):
+        value = value.reshape(-1)[0]
+    return value.decode("ascii") if isinstance(value, bytes) else str(value)
+
+
+def _pair(group: h5py.Group, key: str, default: int) -> tuple[int, int]:
+    if key not in group:
+        return default, default
+    arr = np.asarray(group[key][()]).reshape(-1)
+    if arr.size == 1:
+        return int(arr[0]), int(arr[0])
+    return int(arr[0]), int(arr[1])
+
+
+def _neuron_params(where: str, group: h5py.Group) -> dict:
+    if "neuron" not in group:
+        # netx's default for a dense layer without a neuron: non-leaky integrator, huge threshold
+        return {"du": -1, "dv": 4096, "vth": (1 << 18 - 1)}
+    neuron = group["neuron"]
+    kind = _str(neuron["type"])
+    if kind not in ("CUBA", "LOIHI"):
+        raise TargetError(f"{where}: neuron type {kind!r} is not supported (CUBA only)")
+    if "messageBits" in neuron and int(np.asarray(neuron["messageBits"][()])) != 0:
+        raise TargetError(f"{where}: graded spikes (messageBits > 0) are not supported")
+    return {"du": int(np.asarray(neuron["iDecay"][()])) - 1, "dv": int(np.asarray(neuron["vDecay"][()])),
+            "vth": int(np.asarray(neuron["vThMant"][()]))}
+
+
+def read_netx(path: str | Path) -> QNetwork:
+    """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied."""
+    path = Path(path)
+    if not path.is_file():
+        raise TargetError(f"netx file {path} does not exist")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise TargetError(f"{path}: not an HDF5 file ({exc})") from None
+    with f:
+        if "layer" not in f:
+            raise TargetError(f"{path}: not a netx network (no 'layer' group)")
+        root = f["layer"]
+        keys = sorted(root.keys(), key=lambda k: int(k))
+        layers: list[QLayer] = []
+        shape: tuple[int, ...] | None = None
+        input_shape: tuple[int, ...] | None = None
+        flatten = False
+        for key in keys:
+            group = root[key]
+            where = f"{path}: layer/{key}"
+            kind = _str(group["type"])
+            if kind not in NETX_TYPES:
+                raise TargetError(f"{where}: layer type {kind!r} is not supported ({', '.join(NETX_TYPES)})")
+            if kind == "flatten":
+                flatten = True
+                continue
+            out_shape = tuple(int(s) for s in np.asarray(group["shape"][()]).reshape(-1))
+            if kind == "input":
+                input_shape = out_shape
+                shape = out_shape
+                if "neuron" in group:
+                    params = _neuron_params(where, group)
+                    bias = np.asarray(group["bias"][()], np.int64) if "bias" in group else None
+                    layers.append(QLayer(name=f"layer/{key}", neuron_name=f"layer/{key}/neuron",
+                                         kind="identity", input_shape=out_shape, output_shape=out_shape,
+                                         weight=np.ones(1, np.int64), bias=_full_bias(bias, out_shape),
+                                         **params))
+                continue
+            if shape is None:
+                raise TargetError(f"{where}: no input layer gives the input shape")
+            params = _neuron_params(where, group)
+            weight = np.asarray(group["weight"][()]).astype(np.int64)
+            bias = np.asarray(group["bias"][()], np.int64) if "bias" in group else None
+            if "delay" in group:
+                raise TargetError(f"{where}: synaptic delays are not supported")
+            name = f"layer/{key}"
+            if kind == "conv":
+                if len(shape) != 3:
+                    raise TargetError(f"{where}: conv after a flat layer of shape {list(shape)}")
+                if weight.ndim == 5:
+                    weight = weight.reshape(weight.shape[:4])
+                layer = QLayer(name=name, neuron_name=f"{name}/neuron", kind="conv", input_shape=shape,
+                               output_shape=out_shape, weight=weight,
+                               bias=_full_bias(bias, out_shape), stride=_pair(group, "stride", 1),
+                               padding=_pair(group, "padding", 0), dilation=_pair(group, "dilation", 1),
+                               groups=int(np.asarray(group["groups"][()]).reshape(-1)[0]) if "groups" in group else 1,
+                               **params)
+                _check_conv(where, layer)
+            else:
+                n_out = int(np.prod(out_shape))
+                if weight.ndim == 1:
+                    weight = weight.reshape(n_out, -1)
+                n_in = int(np.prod(shape))
+                if weight.shape != (n_out, n_in):
+                    raise TargetError(f"{where}: dense weight shape {list(weight.shape)} does not match "
+                                      f"{n_out} outputs x {n_in} inputs")
+                shifted, bits, exp = _netx_optimize(weight)
+                layer = QLayer(name=name, neuron_name=f"{name}/neuron", kind="dense",
+                               input_shape=(n_in,), output_shape=(n_out,),
+                               weight=lava_dense_weights(shifted, bits), weight_exp=exp,
+                               bias=_full_bias(bias, (n_out,)), **params)
+                layer.info["flattened_input"] = flatten or len(shape) > 1
+            layers.append(layer)
+            shape = out_shape
+            flatten = False
+        if input_shape is None or not layers:
+            raise TargetError(f"{path}: netx network needs an input layer and at least one conv/dense layer")
+    return QNetwork(layers=layers, input_shape=input_shape, metadata={"source": str(path)})
+
+
+def _full_bias(bias: np.ndarray | None, out_shape: tuple[int, ...]) -> np.ndarray | None:
+    if bias is None:
+        return None
+    bias = bias.reshape(-1)
+    n = int(np.prod(out_shape))
+    if bias.size == n:
+        return bias
+    if len(out_shape) == 3 and bias.size == out_shape[0]:
+        return np.repeat(bias, n // out_shape[0])       # channel-wise bias, [C, H, W] order
+    if bias.size == 1:
+        return np.repeat(bias, n)
+    raise TargetError(f"bias of {bias.size} values does not fit a layer of shape {list(out_shape)}")
+
+
+def _check_conv(where: str, layer: QLayer) -> None:
+    cin, h, w = layer.input_shape
+    cout, cin_g, kh, kw = layer.weight.shape
+    if cin_g * layer.groups != cin or cout != layer.output_shape[0]:
+        raise TargetError(f"{where}: conv weight {list(layer.weight.shape)} (groups {layer.groups}) does not "
+                          f"fit input {list(layer.input_shape)} -> output {list(layer.output_shape)}")
+    size = [(s + 2 * p - d * (k - 1) - 1) // st + 1 for s, k, st, p, d in
+            zip((h, w), (kh, kw), layer.stride, layer.padding, layer.dilation)]
+    if tuple(size) != tuple(layer.output_shape[1:]):
+        raise TargetError(f"{where}: conv output shape {list(layer.output_shape)} does not match the "
+                          f"geometry, which gives [{cout}, {size[0]}, {size[1]}]")

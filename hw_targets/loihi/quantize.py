@@ -1,0 +1,291 @@
+"""NIR graph -> Loihi integers (`QNetwork`), the way Lava's fixed-point CUBA LIF and Dense/Conv use them.
+
+Chain accepted: Input -> { [SumPool2d|AvgPool2d]* [Flatten] (Conv2d | Affine | Linear) -> (LIF | CubaLIF | IF) }+
+-> Output. Anything else is rejected with the node named.
+
+Pooling: netx has no pool layers, so a pool is folded into the synapse layer after it
+(conv: kernel enlarged k -> k*p, stride and padding scaled by p; dense: each weight repeated over
+its p x p block). Exact for kernel == stride pools without padding on inputs divisible by p.
+
+Neuron mapping (per step dt, NIR's Euler form; Lava: u <- u(1-du/4096) + a_in, v <- v(1-dv/4096) + u + b):
+- LIF:     du = 4095 (u holds only this step's input), dv = 4096 dt/tau,   gain g = dt r / tau
+- CubaLIF: du = 4096 dt/tau_syn,                         dv = 4096 dt/tau_mem, g = dt r w_in / tau_mem
+- IF:      du = 4095, dv = 0, g = r
+SpikingJelly's LIF (decay_input=False, v_reset=0), exported as tau = tau_sj dt, r = tau_sj, has g = 1
+and dv = 4096 / tau_sj. The weights reach a_in as g W; v_leak adds dt v_leak / tau to the bias.
+
+Scale: one float voltage unit = `scale` a_in units (vth = v_threshold * scale). It is the largest
+value that keeps (1) the dense mantissas within 8 bits with exponent 0 (netx files have no weight
+exponent field; conv layers may use a positive exponent), (2) vth <= 2^14, leaving v 3 bits of
+headroom below its 24-bit clip, (3) the worst-case |a_in| below 2^17, so u (= a_in << 6) cannot wrap.
+Mantissas are even values in [-256, 254]: Lava's mixed-sign truncation with num_weight_bits = 8.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import nir
+from hw_targets import nir_io
+from hw_targets.errors import TargetError
+from hw_targets.loihi.chip import LIMITS, ChipLimits
+from hw_targets.loihi.layers import QLayer, QNetwork
+
+SYNAPSE_TYPES = ("Conv2d", "Affine", "Linear")
+NEURON_TYPES = ("LIF", "CubaLIF", "IF")
+POOL_TYPES = ("SumPool2d", "AvgPool2d")
+VTH_MAX_HEADROOM = 2 ** 14          # keeps v 3 bits below the 2^23 clip (see module docstring)
+A_IN_NO_WRAP = 2 ** 17              # a_in << 6 stays below 2^23: u never wraps
+
+
+@dataclass
+class FloatLayer:
+    """One synapse + neuron block in float, after pooling was folded in."""
+
+    name: str
+    neuron_name: str
+    kind: str
+    input_shape: tuple[int, ...]
+    output_shape: tuple[int, ...]
+    weight: np.ndarray                  # float64 (gain applied)
+    bias: np.ndarray                    # float64 [n_out] (gain and leak applied), v units per step
+    du: int
+    dv: int
+    v_threshold: float
+    stride: tuple[int, int] = (1, 1)
+    padding: tuple[int, int] = (0, 0)
+    dilation: tuple[int, int] = (1, 1)
+    groups: int = 1
+
+
+def _pair(value, default=1) -> tuple[int, int]:
+    arr = np.asarray(default if value is None else value).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, 2)
+    return int(arr[0]), int(arr[1])
+
+
+def _uniform(node_name: str, key: str, value) -> float:
+    v = nir_io.uniform_value(np.asarray(value, dtype=np.float64))
+    if v is None:
+        raise TargetError(f"node {node_name!r}: {key} differs across neurons; Loihi's CUBA neuron "
+                          f"(Lava LIF process) takes one {key} per layer")
+    return v
+
+
+def _decay(node_name: str, key: str, ratio: float) -> int:
+    if not 0.0 <= ratio <= 1.0:
+        raise TargetError(f"node {node_name!r}: dt/{key} = {ratio:.4g} is outside [0, 1]; "
+                          f"Loihi decays are 12-bit fractions of one step")
+    return int(min(4095, round(4096 * ratio)))
+
+
+def neuron_parameters(name: str, node: nir.NIRNode, dt: float) -> tuple[int, int, float, float, float]:
+    """(du, dv, gain, leak bias per step, threshold) of one neuron node."""
+    kind = type(node).__name__
+    if kind not in NEURON_TYPES:
+        raise TargetError(f"node {name!r} ({kind}): Loihi target runs LIF, CubaLIF and IF neurons only")
+    v_reset = getattr(node, "v_reset", None)
+    if v_reset is not None and np.any(np.asarray(v_reset) != 0):
+        raise TargetError(f"node {name!r} ({kind}): v_reset must be 0 (Loihi resets v to 0), "
+                          f"got {float(np.max(np.abs(v_reset))):.4g}")
+    v_th = _uniform(name, "v_threshold", node.v_threshold)
+    if v_th <= 0:
+        raise TargetError(f"node {name!r} ({kind}): v_threshold must be > 0, got {v_th}")
+    r = _uniform(name, "r", node.r)
+    if kind == "IF":
+        return 4095, 0, r, 0.0, v_th
+    if kind == "LIF":
+        tau = _uniform(name, "tau", node.tau)
+        leak = _uniform(name, "v_leak", node.v_leak)
+        ratio = dt / tau
+        return 4095, _decay(name, "tau", ratio), ratio * r, ratio * leak, v_th
+    tau_mem = _uniform(name, "tau_mem", node.tau_mem)
+    tau_syn = _uniform(name, "tau_syn", node.tau_syn)
+    w_in = _uniform(name, "w_in", node.w_in)
+    leak = _uniform(name, "v_leak", node.v_leak)
+    ratio = dt / tau_mem
+    return _decay(name, "tau_syn", dt / tau_syn), _decay(name, "tau_mem", ratio), ratio * r * w_in, ratio * leak, v_th
+
+
+def _fold_pool_into_conv(name, weight, stride, padding, dilation, pool):
+    p, ps, pp = pool
+    if dilation != (1, 1):
+        raise TargetError(f"node {name!r}: cannot fold a pool into a dilated convolution")
+    cout, cin, kh, kw = weight.shape
+    big = np.repeat(np.repeat(weight, p[0], axis=2), p[1], axis=3)
+    return big, (stride[0] * p[0], stride[1] * p[1]), (padding[0] * p[0], padding[1] * p[1])
+
+
+def _fold_pool_into_dense(weight, pooled_shape, full_shape):
+    c, h, w = pooled_shape
+    _, H, W = full_shape
+    ph, pw = H // h, W // w
+    wr = weight.reshape(weight.shape[0], c, h, w)
+    big = np.zeros((weight.shape[0], c, H, W))
+    big[:, :, :h * ph, :w * pw] = np.repeat(np.repeat(wr, ph, axis=2), pw, axis=3)
+    return big.reshape(weight.shape[0], -1)
+
+
+def float_layers(graph: nir.NIRGraph) -> tuple[list[FloatLayer], tuple[int, ...], dict]:
+    """The graph's synapse+neuron blocks in float; TargetError naming a node the chip cannot run."""
+    shapes = nir_io.validate_graph(graph)
+    chain = nir_io.layer_chain(graph)
+    meta = nir_io.graph_metadata(graph)
+    if "dt" not in meta:
+        raise TargetError("graph metadata has no 'dt': the Loihi decays du/dv need the step length")
+    dt = float(meta["dt"])
+    input_shape = tuple(shapes[chain[0]][1])
+    layers: list[FloatLayer] = []
+    pending: list[tuple[str, nir.NIRNode]] = []     # pools / flatten seen since the last neuron
+    synapse: tuple[str, nir.NIRNode] | None = None
+    for name in chain[1:]:
+        node = graph.nodes[name]
+        kind = type(node).__name__
+        if isinstance(node, nir.Output):
+            if synapse is not None or pending:
+                raise TargetError(f"node {name!r}: the graph must end with a neuron layer before Output")
+            break
+        if kind in POOL_TYPES or kind == "Flatten":
+            if synapse is not None:
+                raise TargetError(f"node {name!r} ({kind}) follows synapse {synapse[0]!r} without a neuron "
+                                  f"between them; Loihi layers are synapse -> neuron")
+            pending.append((name, node))
+        elif kind in SYNAPSE_TYPES:
+            if synapse is not None:
+                raise TargetError(f"node {name!r} ({kind}) follows synapse {synapse[0]!r} directly; "
+                                  f"Loihi needs a neuron layer between synapse layers")
+            synapse = (name, node)
+        elif kind in NEURON_TYPES:
+            if synapse is None:
+                raise TargetError(f"node {name!r} ({kind}) has no synapse layer before it")
+            layers.append(_block(graph, shapes, pending, synapse, (name, node), dt))
+            pending, synapse = [], None
+        else:
+            raise TargetError(f"node {name!r} ({kind}): the Loihi target cannot run this node type "
+                              f"(supported: {', '.join(SYNAPSE_TYPES + NEURON_TYPES + POOL_TYPES)}, Flatten)")
+    if not layers:
+        raise TargetError("graph has no synapse + neuron layer for the Loihi target")
+    return layers, input_shape, meta
+
+
+def _block(graph, shapes, pending, synapse, neuron, dt) -> FloatLayer:
+    syn_name, syn = synapse
+    neu_name, neu = neuron
+    du, dv, gain, leak, v_th = neuron_parameters(neu_name, neu, dt)
+    pools = []
+    for name, node in pending:
+        if type(node).__name__ in POOL_TYPES:
+            k, s, p = _pair(node.kernel_size), _pair(node.stride), _pair(node.padding, 0)
+            in_shape = shapes[name][0]
+            if k != s or p != (0, 0):
+                raise TargetError(f"node {name!r}: only pools with kernel == stride and no padding fold "
+                                  f"into the next layer (netx has no pool layer); got kernel {k}, stride {s}, "
+                                  f"padding {p}")
+            if in_shape[1] % k[0] or in_shape[2] % k[1]:
+                raise TargetError(f"node {name!r}: input {list(in_shape)} is not divisible by the pool "
+                                  f"kernel {k}; crop before pooling")
+            scale = 1.0 if type(node).__name__ == "SumPool2d" else 1.0 / (k[0] * k[1])
+            pools.append((name, k, scale, in_shape))
+    block_in = shapes[pending[0][0]][0] if pending else shapes[syn_name][0]
+    out_shape = tuple(shapes[syn_name][1])
+    kind_name = type(syn).__name__
+    if kind_name == "Conv2d":
+        if any(type(n).__name__ == "Flatten" for _, n in pending):
+            raise TargetError(f"node {syn_name!r}: Flatten before a Conv2d is not supported")
+        weight = np.asarray(syn.weight, np.float64)
+        stride, dilation = _pair(syn.stride), _pair(syn.dilation)
+        padding = nir_io.conv_padding(syn, tuple(shapes[syn_name][0][1:]))
+        padding = (int(padding[0]), int(padding[1]))
+        for name, k, scale, _ in reversed(pools):
+            weight, stride, padding = _fold_pool_into_conv(name, weight * scale, stride, padding, dilation,
+                                                           (k, k, (0, 0)))
+        groups = int(syn.groups)
+        bias = np.broadcast_to(np.asarray(syn.bias, np.float64).reshape(-1), (out_shape[0],))
+        bias = np.repeat(bias, int(np.prod(out_shape[1:])))
+        kind = "conv"
+    else:
+        weight = np.asarray(syn.weight, np.float64)
+        bias = (np.broadcast_to(np.asarray(syn.bias, np.float64).reshape(-1), (weight.shape[0],))
+                if kind_name == "Affine" else np.zeros(weight.shape[0]))
+        stride, padding, dilation, groups = (1, 1), (0, 0), (1, 1), 1
+        pooled_shape = tuple(shapes[syn_name][0])
+        if pools:
+            if len(pools) > 1:
+                raise TargetError(f"node {pools[1][0]!r}: only one pool can fold into a dense layer")
+            _, _, scale, full = pools[0]
+            pooled = shapes[pools[0][0]][1]
+            weight = _fold_pool_into_dense(weight * scale, tuple(pooled), tuple(full))
+            pooled_shape = (int(np.prod(full)),)
+        if int(np.prod(pooled_shape)) != weight.shape[1] or int(np.prod(block_in)) != weight.shape[1]:
+            raise TargetError(f"node {syn_name!r}: input of {int(np.prod(block_in))} values does not match "
+                              f"weight with {weight.shape[1]} inputs")
+        kind = "dense"
+    if int(np.prod(shapes[neu_name][0])) != int(np.prod(out_shape)):
+        raise TargetError(f"node {neu_name!r}: {int(np.prod(shapes[neu_name][0]))} neurons, synapse "
+                          f"{syn_name!r} gives {int(np.prod(out_shape))}")
+    return FloatLayer(name=syn_name, neuron_name=neu_name, kind=kind, input_shape=tuple(block_in),
+                      output_shape=out_shape, weight=weight * gain, bias=bias * gain + leak,
+                      du=du, dv=dv, v_threshold=v_th, stride=stride, padding=padding,
+                      dilation=dilation, groups=groups)
+
+
+def _worst_input(layer: FloatLayer) -> float:
+    """Largest |sum of same-sign weights| over the neurons (float units): bounds |a_in| / scale."""
+    w = layer.weight.reshape(layer.weight.shape[0], -1)
+    return float(max(np.clip(w, 0, None).sum(axis=1).max(), (-np.clip(w, None, 0)).sum(axis=1).max()))
+
+
+def quantize_layer(layer: FloatLayer, limits: ChipLimits = LIMITS) -> QLayer:
+    step = 2 ** (9 - limits.weight_bits)          # mixed-sign truncation drops 9 - bits low bits
+    m_max, m_min = 256 - step, -256
+    w = layer.weight
+    w_abs = float(np.abs(w).max()) if w.size else 0.0
+    worst = _worst_input(layer) + float(np.abs(layer.bias).max(initial=0.0))
+    cap = min(VTH_MAX_HEADROOM / layer.v_threshold, (A_IN_NO_WRAP - 1) / worst if worst > 0 else np.inf)
+    if w_abs == 0:
+        scale, exp = cap, 0
+    elif layer.kind == "dense" or cap * w_abs <= m_max:
+        scale, exp = min(cap, m_max / w_abs), 0
+    else:
+        exp = int(np.ceil(np.log2(cap * w_abs / m_max)))
+        exp = min(exp, limits.weight_exp_max)
+        scale = min(cap, m_max * 2 ** exp / w_abs)
+    mant = np.clip(step * np.round(w * scale / 2 ** exp / step), m_min, m_max).astype(np.int64)
+    vth = int(np.clip(round(layer.v_threshold * scale), 1, 2 ** limits.vth_bits - 1))
+    b_lim = 2 ** (limits.bias_mant_bits - 1)
+    bias_f = layer.bias * scale
+    bias = np.clip(np.round(bias_f), -b_lim, b_lim - 1).astype(np.int64)
+    w_q = mant.astype(np.float64) * 2 ** exp / scale
+    nz = w != 0
+    info = {
+        "scale": float(scale), "weight_exp": int(exp), "vth": vth, "du": layer.du, "dv": layer.dv,
+        "weight_rel_rms_error": float(np.sqrt(((w_q - w) ** 2).sum() / max((w ** 2).sum(), 1e-300))),
+        "weight_max_abs_error": float(np.abs(w_q - w).max(initial=0.0)),
+        "weights_zeroed_share": float(((mant == 0) & nz).sum() / max(nz.sum(), 1)),
+        "weights_zero_share": float((mant == 0).mean()) if mant.size else 0.0,
+        "threshold_rel_error": float(abs(vth / scale - layer.v_threshold) / layer.v_threshold),
+        "bias_clipped": int((np.abs(np.round(bias_f)) > b_lim).sum()),
+        "worst_case_a_in": float(worst * scale),
+    }
+    return QLayer(name=layer.name, neuron_name=layer.neuron_name, kind=layer.kind,
+                  input_shape=layer.input_shape, output_shape=layer.output_shape,
+                  weight=mant << exp, weight_exp=0,
+                  bias=bias if np.any(bias) else None, bias_exp=limits.bias_exp,
+                  du=layer.du, dv=layer.dv, vth=vth, stride=layer.stride, padding=layer.padding,
+                  dilation=layer.dilation, groups=layer.groups, mantissa_exp=exp, scale=float(scale),
+                  info=info)
+
+
+def quantize_graph(graph: nir.NIRGraph, limits: ChipLimits = LIMITS) -> QNetwork:
+    """The integer network for `graph`; TargetError naming a node the chip cannot run."""
+    layers, input_shape, meta = float_layers(graph)
+    return QNetwork(layers=[quantize_layer(layer, limits) for layer in layers],
+                    input_shape=input_shape, metadata=meta)
+
+
+def quantization_report(net: QNetwork) -> list[dict]:
+    """Per layer: scale, exponent, thresholds, decays, weight error and share of weights zeroed."""
+    return [{"layer": q.name, "neuron": q.neuron_name, "kind": q.kind, **q.info} for q in net.layers]

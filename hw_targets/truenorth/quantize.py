@@ -1,0 +1,218 @@
+"""NIR graph -> integer layer graph in TrueNorth's per-axon-type weight scheme.
+
+Scheme (Esser et al., PNAS 2016): every weight is ternary {-1, 0, +1} times a per-neuron scale
+alpha. Each input reaches a core on two axons, one of a positive type (weight +K) and one of a
+negative type (weight -K), and a neuron connects to the copy matching the sign of its weight.
+The scale moves into the threshold: dividing the float neuron's potential by g*alpha/K (g the
+neuron's input gain) makes every synaptic weight exactly +/-K, so
+
+    threshold_int = ceil(K * v_threshold / (g * alpha))   (exact for the ">=" test on integers)
+    bias_int      = round(K * bias / (g * alpha))          (on a third, always-on axon type)
+    reset_int     = round(K * v_reset / (g * alpha))       (normal reset, as the source neuron)
+
+K is 1 for layers without bias and otherwise as large as the 9-bit weight and bias allow, so
+bias rounding is as small as the chip permits. A model trained with ternary weights (snn-truenorth)
+has exactly three values per output channel and quantizes exactly; any other weights are
+ternarised with the TWN rule (threshold 0.7 * mean |w|, Li & Liu 2016) and reported as approximate.
+
+Neurons: NIR IF (V += r*X per tick, the discrete form of dv/dt = R I with SpikingJelly's dt = 1)
+maps exactly. LIF with a finite tau decays multiplicatively, which TrueNorth's additive leak
+cannot express: refused (TargetError naming the node), as is any node type without a mapping.
+"""
+
+from __future__ import annotations
+
+
+import nir
+import numpy as np
+import scipy.sparse as sp
+
+from hw_targets import nir_io
+from hw_targets.errors import TargetError
+from hw_targets.truenorth.chip import DEFAULT_CHIP, TrueNorthChip
+from hw_targets.truenorth.intgraph import IntGraph, IntLayer, conv_connectivity
+from hw_targets.truenorth.neuron import RESET_NORMAL, NeuronParams
+
+SYNAPTIC = (nir.Conv2d, nir.Linear, nir.Affine)
+SHAPE_ONLY = (nir.Flatten,)
+NEURONS = (nir.IF, nir.LIF)
+TWN_FACTOR = 0.7            # Li & Liu 2016, ternary weight networks
+EXACT_RTOL = 1e-4
+
+
+def ternarise(weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per output row of weight [out, k]: (ternary int8 [out, k], alpha [out], exact bool [out])."""
+    w = np.asarray(weight, dtype=np.float64).reshape(weight.shape[0], -1)
+    mag = np.abs(w)
+    nz = mag > 0
+    count = np.maximum(nz.sum(1), 1)
+    mean_nz = np.where(nz, mag, 0).sum(1) / count
+    spread = np.where(nz, np.abs(mag - mean_nz[:, None]), 0).max(1)
+    exact = spread <= EXACT_RTOL * np.maximum(mean_nz, 1e-30)
+    delta = np.where(exact, 0.0, TWN_FACTOR * mag.mean(1))
+    keep = np.where(exact[:, None], nz, mag > delta[:, None])
+    tern = (np.sign(w) * keep).astype(np.int8)
+    kept = np.maximum(keep.sum(1), 1)
+    alpha = np.where(keep, mag, 0).sum(1) / kept
+    alpha = np.where(alpha > 0, alpha, 1.0)
+    return tern, alpha, exact
+
+
+def _neuron_gain(name: str, node, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(input gain g, threshold, reset) per neuron of a NIR neuron node, float arrays."""
+    if isinstance(node, nir.IF):
+        r = np.asarray(node.r, dtype=np.float64).reshape(-1)
+        v_reset = node.v_reset if node.v_reset is not None else np.zeros_like(r)
+        return r, np.asarray(node.v_threshold, np.float64).reshape(-1), np.asarray(v_reset, np.float64).reshape(-1)
+    tau = np.asarray(node.tau, dtype=np.float64).reshape(-1)
+    decay = 1.0 - dt / tau
+    if np.any(np.abs(1.0 - decay) > 1e-9):
+        worst = float(decay[np.argmax(np.abs(1.0 - decay))])
+        raise TargetError(
+            f"LIF node {name!r}: tau gives a multiplicative decay of {worst:.4g} per tick (dt={dt}), which "
+            f"TrueNorth's additive leak cannot express; use IF neurons (model 'snn-truenorth')")
+    if np.any(np.asarray(node.v_leak) != 0):
+        raise TargetError(f"LIF node {name!r}: v_leak != 0 is not supported")
+    r = np.asarray(node.r, dtype=np.float64).reshape(-1)
+    return r * dt / tau, np.asarray(node.v_threshold, np.float64).reshape(-1), \
+        np.asarray(node.v_reset, np.float64).reshape(-1)
+
+
+def _integer_scale(alpha_eff: np.ndarray, bias: np.ndarray, threshold: np.ndarray,
+                   chip: TrueNorthChip) -> np.ndarray:
+    """K per neuron: 1 without bias, else the largest K <= max_weight with |bias_int| <= max_weight."""
+    ratio = np.abs(bias) / alpha_eff
+    k = np.where(ratio > 0, np.floor(chip.max_weight / np.maximum(ratio, 1e-30)), 1)
+    k = np.clip(k, 1, chip.max_weight)
+    k_thr = np.floor(chip.max_threshold * alpha_eff / np.maximum(np.abs(threshold), 1e-30))
+    return np.maximum(np.minimum(k, k_thr), 1).astype(np.int64)
+
+
+def _layer_from_nodes(syn_name: str, syn, neuron_name: str, neuron, in_shape: tuple[int, ...],
+                      dt: float, chip: TrueNorthChip) -> IntLayer:
+    weight = np.asarray(syn.weight, dtype=np.float64)
+    bias = np.asarray(getattr(syn, "bias", 0.0) if not isinstance(syn, nir.Linear) else 0.0, np.float64)
+    tern, alpha, exact = ternarise(weight)
+    if isinstance(syn, nir.Conv2d):
+        if len(in_shape) != 3:
+            raise TargetError(f"Conv2d node {syn_name!r}: input shape {list(in_shape)} is not [C, H, W]")
+        padding = nir_io.conv_padding(syn, tuple(in_shape[1:]))
+        stride = nir_io._ints(syn.stride, 2, syn_name, "stride", 1)
+        dilation = nir_io._ints(syn.dilation, 2, syn_name, "dilation", 1)
+        groups = int(np.asarray(syn.groups).reshape(-1)[0])
+        rows, cols, kidx, out_shape = conv_connectivity(tuple(in_shape), weight.shape, stride, padding,
+                                                        dilation, groups)
+        values = tern.reshape(-1)[kidx]
+        channel = rows // (out_shape[1] * out_shape[2])
+        geometry = {"groups": groups, "kernel": list(weight.shape[2:]), "stride": list(stride),
+                    "padding": list(padding), "dilation": list(dilation),
+                    "in_channels_per_group": int(weight.shape[1])}
+        kind = "conv"
+        per_neuron = np.repeat(np.arange(out_shape[0]), out_shape[1] * out_shape[2])
+        structural = int(np.prod(weight.shape[1:]))
+    else:
+        n_in = int(np.prod(in_shape))
+        if weight.shape[1] != n_in:
+            raise TargetError(f"{type(syn).__name__} node {syn_name!r}: weight takes {weight.shape[1]} inputs, "
+                              f"input has {n_in}")
+        rows, cols = np.nonzero(tern)
+        values = tern[rows, cols]
+        out_shape = (weight.shape[0],)
+        channel = rows
+        per_neuron = np.arange(weight.shape[0])
+        geometry = {}
+        kind = "dense"
+        structural = int(weight.shape[1])
+    keep = values != 0
+    n_out = int(np.prod(out_shape))
+    signs = sp.csr_matrix((values[keep].astype(np.int8), (rows[keep], cols[keep])),
+                          shape=(n_out, int(np.prod(in_shape))))
+    signs.sort_indices()
+    del channel
+
+    gain, v_th, v_reset = _neuron_gain(neuron_name, neuron, dt)
+    if gain.size not in (1, n_out):
+        raise TargetError(f"neuron node {neuron_name!r} has {gain.size} neurons, layer {syn_name!r} gives {n_out}")
+    gain = np.broadcast_to(gain, (n_out,))
+    v_th = np.broadcast_to(v_th, (n_out,))
+    v_reset = np.broadcast_to(v_reset, (n_out,))
+    if np.any(gain <= 0):
+        raise TargetError(f"neuron node {neuron_name!r}: input gain r must be positive")
+    bias_full = np.broadcast_to(bias.reshape(-1), (weight.shape[0],))[per_neuron] if bias.size > 1 else \
+        np.full(n_out, float(bias.reshape(-1)[0]) if bias.size else 0.0)
+    alpha_eff = alpha[per_neuron] * gain
+    k = _integer_scale(alpha_eff, bias_full, v_th, chip)
+    scale = k / alpha_eff
+    thr = np.ceil(v_th * scale - 1e-9).astype(np.int64)
+    if np.any(thr < 0):
+        raise TargetError(f"neuron node {neuron_name!r}: negative threshold is not supported")
+    bias_exact = bias_full * scale
+    bias_int = np.rint(bias_exact).astype(np.int64)
+    clipped = np.abs(bias_int) > chip.max_weight
+    bias_int = np.clip(bias_int, -chip.max_weight, chip.max_weight)
+    reset = np.rint(v_reset * scale).astype(np.int64)
+    params = NeuronParams.deterministic(threshold=np.minimum(thr, chip.max_threshold), reset_value=reset,
+                                        reset_mode=RESET_NORMAL, neg_threshold=chip.max_threshold,
+                                        kappa=True, size=n_out)
+    fan = np.diff(signs.indptr)
+    quant = {"exact_ternary_channels": int(exact.sum()), "channels": int(exact.size),
+             "bias_max_rounding": float(np.max(np.abs(bias_int - bias_exact) / np.maximum(scale, 1e-30)))
+             if n_out else 0.0,
+             "bias_clipped": int(clipped.sum()), "scale_k_max": int(k.max()),
+             "threshold_int_range": [int(thr.min()), int(thr.max())],
+             "fan_in_max": int(fan.max()) if fan.size else 0, "fan_in_structural": structural}
+    return IntLayer(name=syn_name, neuron_node=neuron_name, kind=kind, in_shape=tuple(in_shape),
+                    out_shape=tuple(int(s) for s in out_shape), signs=signs, weight=k,
+                    bias=bias_int, params=params, geometry=geometry, quant=quant)
+
+
+def quantize_graph(graph: nir.NIRGraph, chip: TrueNorthChip = DEFAULT_CHIP) -> IntGraph:
+    """The integer layer graph of a feed-forward NIR chain Input -> [syn -> neuron]... -> Output."""
+    shapes = nir_io.validate_graph(graph)
+    chain = nir_io.layer_chain(graph)
+    meta = nir_io.graph_metadata(graph)
+    dt = float(meta.get("dt", 1.0) or 1.0)
+    layers: list[IntLayer] = []
+    pending: tuple[str, object, tuple[int, ...]] | None = None
+    input_shape = tuple(shapes[chain[0]][1])
+    for name in chain[1:-1]:
+        node = graph.nodes[name]
+        if isinstance(node, SHAPE_ONLY):
+            if pending is not None:
+                raise TargetError(f"Flatten node {name!r} sits between a synaptic node and its neurons; "
+                                  f"not supported")
+            continue
+        if isinstance(node, SYNAPTIC):
+            if pending is not None:
+                raise TargetError(f"node {name!r} ({type(node).__name__}) follows synaptic node {pending[0]!r} "
+                                  f"without a neuron layer between them; TrueNorth needs one neuron per synapse layer")
+            pending = (name, node, tuple(shapes[name][0]))
+            continue
+        if isinstance(node, NEURONS):
+            if pending is None:
+                raise TargetError(f"neuron node {name!r} has no synaptic layer before it")
+            layers.append(_layer_from_nodes(pending[0], pending[1], name, node, pending[2], dt, chip))
+            pending = None
+            continue
+        hint = ""
+        if isinstance(node, (nir.SumPool2d, nir.AvgPool2d)):
+            hint = " (pooled spike counts are not spikes; use stride-2 convolutions as snn-truenorth does)"
+        raise TargetError(f"node {name!r} ({type(node).__name__}) cannot run on TrueNorth cores{hint}")
+    if pending is not None:
+        raise TargetError(f"synaptic node {pending[0]!r} is not followed by a neuron layer")
+    if not layers:
+        raise TargetError("graph has no synaptic + neuron layer to map")
+    vote = int(meta.get("vote_size", 0) or 0)
+    if vote <= 0 or layers[-1].n_out % vote:
+        vote = max(1, layers[-1].n_out // 2)
+    return IntGraph(layers=layers, input_shape=input_shape, timesteps=int(meta.get("timesteps", 0) or 0),
+                    vote_size=vote, metadata=meta)
+
+
+def describe(graph: IntGraph) -> list[dict]:
+    """One row per layer: shapes, fan-in, how it was quantized."""
+    return [{"layer": layer.name, "neurons": layer.neuron_node, "kind": layer.kind,
+             "in_shape": list(layer.in_shape), "out_shape": list(layer.out_shape), **layer.quant}
+            for layer in graph.layers]
+
+

@@ -1,0 +1,162 @@
+"""Tick-based integer simulation, vectorised over the batch: the mapped cores and the reference.
+
+`simulate_cores` runs a `CoreNetwork` as the chip would: every tick each core sums
+weight[type(axon)] over its active crossbar synapses, steps its neurons (`neuron.step`), and
+every spike travels as one packet to one axon, arriving `delay` ticks later (1..15, a ring
+buffer of axon activity). The host injects the input frames and drives each layer's bias axons
+during that layer's window. Layer l (0-based) processes frame t at tick t + l, so the chip runs
+T + L - 1 ticks per inference and layer l's spikes for step t are read at tick t + l.
+
+`simulate_int_graph` runs the unmapped integer graph step by step (every layer within the same
+step, the SpikingJelly order). The two give identical spikes when the mapping is right.
+
+Layouts: inputs bool [N, T, n_in] (flattened [C, H, W]); spikes per layer bool [N, T, n_out].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from hw_targets.truenorth import neuron
+from hw_targets.truenorth.intgraph import IntGraph
+from hw_targets.truenorth.mapping import CoreNetwork
+
+
+def simulate_int_graph(graph: IntGraph, inputs: np.ndarray, potential_bits: int = 20) -> list[np.ndarray]:
+    """Spikes of every layer, bool [N, T, n_out], of the unmapped integer graph."""
+    inputs = np.asarray(inputs).astype(bool)
+    n, t_steps = inputs.shape[:2]
+    v = [np.zeros((n, layer.n_out), np.int64) for layer in graph.layers]
+    out = [np.zeros((n, t_steps, layer.n_out), bool) for layer in graph.layers]
+    mats = [layer.signs.astype(np.float64).T.tocsr() for layer in graph.layers]
+    for t in range(t_steps):
+        s = inputs[:, t]
+        for li, layer in enumerate(graph.layers):
+            drive = np.rint(np.asarray(s.astype(np.float64) @ mats[li])).astype(np.int64)
+            drive = drive * layer.weight[None] + layer.bias[None]
+            v[li], s = neuron.step(v[li], drive, layer.params, potential_bits)
+            out[li][:, t] = s
+    return out
+
+
+@dataclass
+class CoreRun:
+    """What a batch did on the cores: spikes and per-layer counts summed over the batch."""
+
+    layer_spikes: list[np.ndarray] | None       # per layer bool [N, T, n_out] (primary copies)
+    output_spikes: np.ndarray                   # bool [N, T, n_out_last]
+    ticks: int
+    synaptic_events: np.ndarray                 # [L] crossbar synapses reached by spikes (incl. bias)
+    spikes: np.ndarray                          # [L] hardware spikes sent (all copies)
+    hops: np.ndarray                            # [L] mesh hops of those spikes (+ host packets on layer 0)
+    host_packets: int                           # input + bias packets the host sent
+    neuron_updates_active: np.ndarray           # [L] neuron-ticks with at least one synaptic event
+    neuron_updates: np.ndarray                  # [L] all neuron-ticks
+    saturations: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class CoreSimulator:
+    """Compiled form of a CoreNetwork: one sparse matrix [A -> M] of weight[type] per synapse."""
+
+    def __init__(self, net: CoreNetwork, seed: int = 0) -> None:
+        self.net = net
+        cb = net.crossbar.tocoo()
+        values = net.neuron_weights[cb.col, net.axon_type[cb.row]].astype(np.float32)
+        keep = values != 0
+        self.drive = sp.csr_matrix((values[keep], (cb.row[keep], cb.col[keep])), shape=cb.shape)
+        self.fanout = np.asarray(net.crossbar.sum(axis=1)).reshape(-1).astype(np.float64)   # synapses per axon
+        self.connected = sp.csr_matrix((np.ones(cb.nnz, np.float32), (cb.row, cb.col)), shape=cb.shape)
+        self.axon_layer = net.core_layer[net.axon_core]
+        xy = net.core_xy
+        src = xy[net.neuron_core]
+        has = net.dest_axon >= 0
+        hops = np.zeros(net.neuron_core.size, np.int64)
+        dst = xy[net.axon_core[net.dest_axon[has]]]
+        hops[has] = np.abs(src[has] - dst).sum(1)
+        east = net.chips * net.chip.mesh_x
+        out = net.dest_output >= 0
+        hops[out] = east - src[out, 0]                   # leave the mesh at the east edge
+        self.hops = hops.astype(np.float64)
+        self.host_hops = (xy[net.axon_core[net.host_axon], 0] + 1).astype(np.float64)   # enter at the west edge
+        self.bias_hops = (xy[net.axon_core[net.bias_axon], 0] + 1).astype(np.float64)
+        self.delays = np.unique(net.dest_delay[has])
+        self.by_delay = {int(d): np.flatnonzero(has & (net.dest_delay == d)) for d in self.delays}
+        self.out_neurons = np.flatnonzero(out)
+        self.out_index = net.dest_output[out]
+        self.seed = seed
+        self.layer_of = net.neuron_layer
+        self.L = net.depth
+
+    def _per_layer(self, values: np.ndarray, layer_of: np.ndarray) -> np.ndarray:
+        return np.bincount(layer_of, weights=values, minlength=self.L)
+
+    def run(self, inputs: np.ndarray, record_layers: bool = False) -> CoreRun:
+        """inputs bool [N, T, n_in] -> CoreRun (counts summed over the N samples)."""
+        net = self.net
+        inputs = np.asarray(inputs).astype(bool)
+        n, t_steps = inputs.shape[:2]
+        L = self.L
+        ticks = t_steps + L - 1
+        n_axons, n_neurons = self.drive.shape
+        ring = int(max(self.delays.max(initial=1), 1)) + 1
+        buffer = np.zeros((ring, n, n_axons), bool)
+        v = np.zeros((n, n_neurons), np.int64)
+        rng = np.random.default_rng(self.seed)
+        out = np.zeros((n, t_steps, self.out_index.size and int(self.out_index.max()) + 1), bool)
+        layers = [np.zeros((n, t_steps, size), bool) for size in net.layer_sizes] if record_layers else None
+        prim = [net.primary(li) for li in range(L)] if record_layers else None
+        syn = np.zeros(L)
+        spikes = np.zeros(L)
+        hops = np.zeros(L)
+        active = np.zeros(L)
+        host_packets = 0
+        lo, hi = net.chip.potential_range
+        saturations = 0
+        drive_t = self.drive.T.tocsr()
+        conn_t = self.connected.T.tocsr()
+        for tick in range(ticks):
+            slot = tick % ring
+            a = buffer[slot]
+            if tick < t_steps:
+                frame = inputs[:, tick][:, net.host_input]
+                a[:, net.host_axon] |= frame
+                host_packets += int(frame.sum())
+                hops[0] += float((frame @ self.host_hops).sum()) if frame.size else 0.0
+            window = (net.bias_layer <= tick) & (tick < net.bias_layer + t_steps)
+            if window.any():
+                a[:, net.bias_axon[window]] = True
+                host_packets += int(window.sum()) * n
+                hops[0] += float(self.bias_hops[window].sum()) * n
+            af = a.astype(np.float32)
+            syn += self._per_layer(af.sum(0) * self.fanout, self.axon_layer)
+            drive = np.rint(np.asarray(drive_t @ af.T).T).astype(np.int64)
+            reached = np.asarray(conn_t @ af.T).T > 0
+            active += self._per_layer(reached.sum(0).astype(np.float64), self.layer_of)
+            v, s = neuron.step(v, drive, net.params, net.chip.potential_bits, rng)
+            saturations += int(((v == lo) | (v == hi)).sum())
+            a[:] = False
+            spikes += self._per_layer(s.sum(0).astype(np.float64), self.layer_of)
+            hops += self._per_layer(s.sum(0) * self.hops, self.layer_of)
+            for d, idx in self.by_delay.items():
+                target = buffer[(tick + d) % ring]
+                target[:, net.dest_axon[idx]] |= s[:, idx]
+            first = tick - (L - 1)
+            if 0 <= first < t_steps and self.out_neurons.size:
+                out[:, first, self.out_index] = s[:, self.out_neurons]
+            if record_layers:
+                for li in range(L):
+                    step = tick - li
+                    if 0 <= step < t_steps:
+                        layers[li][:, step] = s[:, prim[li]]
+        counts = np.bincount(self.layer_of, minlength=L).astype(np.float64)
+        return CoreRun(layer_spikes=layers, output_spikes=out, ticks=ticks, synaptic_events=syn, spikes=spikes,
+                       hops=hops, host_packets=host_packets, neuron_updates_active=active,
+                       neuron_updates=counts * ticks * n, saturations=saturations)
+
+
+def simulate_cores(net: CoreNetwork, inputs: np.ndarray, record_layers: bool = True, seed: int = 0) -> CoreRun:
+    return CoreSimulator(net, seed).run(inputs, record_layers)

@@ -1,0 +1,63 @@
+"""Metric functions against hand-computed cases."""
+
+import math
+
+import numpy as np
+import pytest
+
+from toolchain import metrics as M
+
+
+def test_confusion_matrix_layout_is_tn_fp_fn_tp():
+    y_true = np.array([0, 0, 0, 1, 1])
+    y_pred = np.array([0, 1, 0, 1, 0])
+    assert M.confusion_matrix(y_true, y_pred).tolist() == [[2, 1], [1, 1]]
+
+
+def test_accuracy_and_f1_by_hand():
+    y_true = np.array([0, 0, 0, 1, 1])
+    y_pred = np.array([0, 1, 0, 1, 0])
+    assert M.accuracy(y_true, y_pred) == pytest.approx(3 / 5)
+    # TP 1, FP 1, FN 1: F1 = 2 / (2 + 1 + 1)
+    assert M.f1_score(y_true, y_pred) == pytest.approx(0.5)
+
+
+def test_always_stop_has_zero_f1_and_prior_accuracy():
+    y_true = np.array([0, 0, 1])
+    y_pred = np.zeros(3, int)
+    assert M.f1_score(y_true, y_pred) == 0.0
+    assert M.accuracy(y_true, y_pred) == pytest.approx(2 / 3)
+
+
+def test_auc_by_hand_with_ties():
+    # positives score 0.8 and 0.4; negatives 0.4, 0.1, 0.5.
+    # pairs (pos > neg): 0.8 beats all 3; 0.4 beats 0.1, ties 0.4 (half), loses to 0.5 -> 4.5 / 6
+    y = np.array([1, 1, 0, 0, 0])
+    s = np.array([0.8, 0.4, 0.4, 0.1, 0.5])
+    assert M.roc_auc(y, s) == pytest.approx(4.5 / 6)
+
+
+def test_auc_perfect_inverted_constant_and_one_class():
+    y = np.array([0, 0, 1, 1])
+    assert M.roc_auc(y, np.array([0.1, 0.2, 0.8, 0.9])) == 1.0
+    assert M.roc_auc(y, np.array([0.9, 0.8, 0.2, 0.1])) == 0.0
+    assert M.roc_auc(y, np.zeros(4)) == 0.5
+    assert math.isnan(M.roc_auc(np.array([1, 1]), np.array([0.3, 0.4])))
+
+
+def test_wilson_interval_known_values():
+    # 8 of 12: p = 0.667, Wilson 95 % (z = 1.96) is about (0.391, 0.862)
+    low, high = M.wilson_interval(8, 12)
+    assert low == pytest.approx(0.3906, abs=1e-3)
+    assert high == pytest.approx(0.8619, abs=1e-3)
+    low, high = M.wilson_interval(12, 12)
+    assert high == 1.0 and low == pytest.approx(0.7575, abs=1e-3)
+    assert M.wilson_interval(0, 10)[0] == 0.0
+
+
+def test_classification_report_fields():
+    report = M.classification_report(np.array([0, 1, 1, 0]), np.array([0, 1, 0, 0]), np.array([0.1, 0.9, 0.3, 0.2]))
+    assert report["samples"] == 4 and report["correct"] == 3
+    assert report["confusion"] == [[2, 0], [1, 1]]
+    assert report["accuracy_ci95"][0] < 0.75 < report["accuracy_ci95"][1]
+    assert report["auc"] == 1.0

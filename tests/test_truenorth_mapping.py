@@ -1,0 +1,157 @@
+"""Mapping onto cores keeps every spike: mapped cores == unmapped integer graph == float NIR graph."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from hw_targets.errors import TargetError
+from hw_targets.truenorth.chip import TrueNorthChip
+from hw_targets.truenorth.mapping import map_network
+from hw_targets.truenorth.quantize import quantize_graph
+from hw_targets.truenorth.simulator import simulate_cores, simulate_int_graph
+from truenorth_nets import random_graph
+
+SMALL_CHIP = TrueNorthChip(axons_per_core=40, neurons_per_core=24, cores_per_chip=64, mesh_x=8, mesh_y=8)
+
+
+def float_reference(graph, inputs):
+    """SpikingJelly semantics of the test graphs with torch: X = W s + b; V += X; spike V >= 1; V = 0."""
+    import torch
+    import torch.nn.functional as F
+    nodes = graph.nodes
+    x = torch.as_tensor(inputs, dtype=torch.float64)               # [N, T, C, H, W]
+    n, t_steps = x.shape[:2]
+    import nir
+    order = [k for k, node in nodes.items() if isinstance(node, (nir.Conv2d, nir.Affine))]
+    state = {k: None for k in order}
+    outs = {k: [] for k in order}
+    for t in range(t_steps):
+        s = x[:, t]
+        for k in order:
+            node = nodes[k]
+            if k.startswith("conv"):
+                h = F.conv2d(s, torch.as_tensor(node.weight, dtype=torch.float64),
+                             torch.as_tensor(node.bias, dtype=torch.float64), stride=tuple(node.stride),
+                             padding=tuple(node.padding), groups=int(node.groups))
+            else:
+                h = s.reshape(n, -1) @ torch.as_tensor(node.weight, dtype=torch.float64).T + \
+                    torch.as_tensor(node.bias, dtype=torch.float64)
+            v = h if state[k] is None else state[k] + h
+            spike = (v >= 1.0 - 1e-12).to(torch.float64)
+            state[k] = v * (1 - spike)
+            outs[k].append(spike.reshape(n, -1).numpy().astype(bool))
+            s = spike
+    return [np.stack(outs[k], axis=1) for k in order]
+
+
+def test_float_graph_equals_integer_graph_equals_cores():
+    graph = random_graph(3)
+    rng = np.random.default_rng(0)
+    x = rng.random((4, 6, 2, 6, 6)) < 0.3
+    ig = quantize_graph(graph)
+    assert all(layer.quant["exact_ternary_channels"] == layer.quant["channels"] for layer in ig.layers)
+    ref = float_reference(graph, x)
+    ints = simulate_int_graph(ig, x.reshape(4, 6, -1))
+    run = simulate_cores(map_network(ig), x.reshape(4, 6, -1))
+    for f, i, c in zip(ref, ints, run.layer_spikes):
+        assert f.any() and np.array_equal(f, i) and np.array_equal(i, c)
+
+
+@st.composite
+def networks(draw):
+    cin = draw(st.integers(1, 3))
+    size = draw(st.integers(3, 7))
+    convs, c = [], cin
+    for _ in range(draw(st.integers(0, 2))):
+        groups = draw(st.sampled_from([g for g in (1, 2, 3) if c % g == 0]))
+        cout = groups * draw(st.integers(1, 3))
+        k = draw(st.integers(1, 3))
+        convs.append((cout, k, draw(st.integers(1, 2)), k // 2, groups))     # padding keeps maps non-empty
+        c = cout
+    dense = tuple(draw(st.lists(st.integers(1, 10), min_size=0 if convs else 1, max_size=2)))
+    return dict(seed=draw(st.integers(0, 10_000)), in_shape=(cin, size, size), convs=tuple(convs), dense=dense,
+                bias=draw(st.booleans()))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=networks(), chip=st.sampled_from([SMALL_CHIP, TrueNorthChip()]), data_seed=st.integers(0, 99))
+def test_mapped_cores_give_the_integer_graphs_spikes(spec, chip, data_seed):
+    try:
+        graph = random_graph(vote_size=1, **spec)
+        ig = quantize_graph(graph)
+        net = map_network(ig, chip)
+    except TargetError as exc:
+        # a neuron with too many inputs is refused on any chip; the tiny chip may also run out of
+        # neuron slots for copies, the real one never should for these nets
+        assert "fan-in" in str(exc) or chip is SMALL_CHIP, str(exc)
+        assume(False)
+    x = np.random.default_rng(data_seed).random((3, 5, int(np.prod(spec["in_shape"])))) < 0.4
+    ref = simulate_int_graph(ig, x)
+    run = simulate_cores(net, x)
+    for li, (a, b) in enumerate(zip(ref, run.layer_spikes)):
+        assert np.array_equal(a, b), f"layer {li} differs"
+    assert np.array_equal(run.output_spikes, ref[-1])
+    stats = net.summary()
+    assert stats["neurons_hardware"] == stats["neurons_logical"] + stats["neuron_copies"]
+    # every core within the chip's limits
+    assert np.bincount(net.neuron_core).max() <= chip.neurons_per_core
+    assert np.bincount(net.axon_core).max() <= chip.axons_per_core
+    assert net.crossbar.shape == (net.axon_core.size, net.neuron_core.size)
+    cb = net.crossbar.tocoo()
+    assert np.array_equal(net.axon_core[cb.row], net.neuron_core[cb.col])     # no synapse across cores
+    # one destination per hardware neuron, each axon fed by at most one neuron
+    fed = net.dest_axon[net.dest_axon >= 0]
+    assert np.unique(fed).size == fed.size
+
+
+def test_small_chip_splits_layers_and_copies_neurons():
+    graph = random_graph(5, in_shape=(2, 6, 6), convs=((4, 3, 1, 1, 2), (4, 3, 2, 1, 1)), dense=(6,))
+    ig = quantize_graph(graph)
+    net = map_network(ig, SMALL_CHIP)
+    per_layer = {s["layer"]: s for s in net.layer_stats}
+    assert per_layer["conv0"]["cores"] > 1 and per_layer["conv0"]["copies"] > 0
+    x = np.random.default_rng(1).random((2, 4, 72)) < 0.5
+    ref = simulate_int_graph(ig, x)
+    run = simulate_cores(net, x)
+    assert all(np.array_equal(a, b) for a, b in zip(ref, run.layer_spikes))
+
+
+def test_fan_in_over_limit_names_layer_fan_in_and_limit():
+    graph = random_graph(1, in_shape=(64, 5, 5), convs=((8, 3, 1, 1, 1),), dense=(), bias=False)
+    with pytest.raises(TargetError, match=r"layer 'conv0' .*fan-in \d+ inputs per neuron exceeds .* limit of 128"):
+        map_network(quantize_graph(graph))
+
+
+def test_network_too_big_for_the_chips_given():
+    graph = random_graph(2, in_shape=(2, 8, 8), convs=((6, 3, 1, 1, 1),), dense=(4,))
+    tiny = TrueNorthChip(axons_per_core=40, neurons_per_core=24, cores_per_chip=4, mesh_x=2, mesh_y=2)
+    with pytest.raises(TargetError, match=r"needs \d+ cores .* but 1 chip\(s\) give 4"):
+        map_network(quantize_graph(graph), tiny, chips=1)
+
+
+def test_lif_with_decay_and_pooling_are_refused_by_name():
+    import nir
+    graph = random_graph(0, convs=((4, 3, 1, 1, 1),), dense=(4,))
+    shape = graph.nodes["lif0"].v_threshold.shape
+    graph.nodes["lif0"] = nir.LIF(tau=np.full(shape, 2.0), r=np.full(shape, 2.0), v_leak=np.zeros(shape),
+                                  v_threshold=np.ones(shape), v_reset=np.zeros(shape))
+    with pytest.raises(TargetError, match=r"LIF node 'lif0'.*multiplicative decay"):
+        quantize_graph(graph)
+    graph = random_graph(0, convs=((4, 3, 1, 1, 1),), dense=())
+    graph.nodes["pool"] = nir.SumPool2d(kernel_size=np.array([2, 2]), stride=np.array([2, 2]),
+                                        padding=np.array([0, 0]))
+    graph.edges = [e for e in graph.edges if e != ("lif0", "output")] + [("lif0", "pool"), ("pool", "output")]
+    graph.nodes["output"] = nir.Output(output_type=np.array([4, 3, 3]))
+    with pytest.raises(TargetError, match=r"node 'pool' \(SumPool2d\) cannot run on TrueNorth"):
+        quantize_graph(graph)
+
+
+def test_non_ternary_weights_are_ternarised_and_reported():
+    graph = random_graph(4, convs=((4, 3, 1, 1, 1),), dense=(4,))
+    node = graph.nodes["fc0"]
+    node.weight = node.weight * np.random.default_rng(0).uniform(0.5, 1.5, node.weight.shape).astype(np.float32)
+    ig = quantize_graph(graph)
+    q = {layer.name: layer.quant for layer in ig.layers}
+    assert q["fc0"]["exact_ternary_channels"] < q["fc0"]["channels"]
+    assert q["conv0"]["exact_ternary_channels"] == q["conv0"]["channels"]

@@ -1,0 +1,98 @@
+"""`snn-deploy baseline CKPT`: CPU/GPU baselines of a checkpoint (measured latency, counted
+operations, modelled energy) as counter records the report puts beside the neuromorphic targets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "baseline",
+        help="time a checkpoint on onnxruntime / torch (CPU) or torch (CUDA); count ops; model energy",
+        description=(
+            "Export the checkpoint's model to ONNX (dynamo exporter, dynamic batch) and check "
+            "onnxruntime against torch; time onnxruntime and torch eager (--device cpu) or torch on "
+            "the GPU (--device cuda): warm-up, then median, p90 and throughput of --runs runs per "
+            "batch size (measured, with the machine). Count MACs, spike-driven ACs (SNN: from the "
+            "spikes measured on --data), parameters and bytes moved per inference, and model energy "
+            "from Horowitz (ISSCC 2014) per-operation figures, compute-only and with memory "
+            "(modelled). Writes a JSON list of counter records (schema snn-deploy/counters/v1), one "
+            "per runtime."),
+    )
+    parser.add_argument("checkpoint", type=Path, help="snn-deploy checkpoint (.pt) from `snn-deploy train`")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                        help="cpu: onnxruntime and torch eager; cuda: torch on the GPU (default cpu)")
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 32], metavar="N",
+                        help="batch sizes to time (default 1 32)")
+    parser.add_argument("--runs", type=int, default=100, help="timed runs per batch size (default 100, the minimum "
+                        "for a reported figure)")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed warm-up runs per batch size (default 10)")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch and onnxruntime "
+                        "(default: torch's default)")
+    parser.add_argument("--data", default=None, help="data for the spike counts (an emulated HDF5 path or "
+                        "carla-seed; default: the source the checkpoint was trained on; CNNs need none)")
+    parser.add_argument("--split", default="test_in", help="data split for the spike counts (default test_in)")
+    parser.add_argument("--limit", type=int, default=None, help="use at most this many samples of the split")
+    parser.add_argument("--onnx", type=Path, default=None, help="also keep the exported ONNX graph here")
+    parser.add_argument("--out", type=Path, required=True, help="JSON file to write (list of counter records)")
+    parser.set_defaults(func=handle)
+
+
+def _table(records) -> str:
+    from tabulate import tabulate
+
+    rows = []
+    for record in records:
+        totals = record.totals()
+        compute = record.extra["energy_compute_only"]["value"]
+        for timing in record.extra["timing"]:
+            rows.append([record.target, record.model, timing["batch"], timing["median_s"] * 1e3,
+                         timing["p90_s"] * 1e3, timing["throughput_per_s"], totals["macs"] / 1e6,
+                         totals["acs"] / 1e6, record.resources["parameters"], compute * 1e6,
+                         record.energy.value * 1e6])
+    headers = ["target", "model", "batch", "median ms\n(measured)", "p90 ms\n(measured)", "samples/s",
+               "MMACs", "M ACs\n(spike-driven)", "params", "µJ compute\n(modelled)", "µJ +memory\n(modelled)"]
+    return tabulate(rows, headers=headers, floatfmt=".4g", intfmt=",")
+
+
+def handle(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from hw_targets.counters import CounterRecord
+    from toolchain.baselines.run import BaselineSettings, measure_model, prepare_checkpoint
+    from toolchain.checkpoint import atomic_write
+
+    settings = BaselineSettings(device=args.device, batches=tuple(args.batch), runs=args.runs,
+                                warmup=args.warmup, threads=args.threads, onnx_path=args.onnx)
+    prepared = prepare_checkpoint(args.checkpoint, settings, data_spec=args.data, split=args.split,
+                                  limit=args.limit)
+    steps = 1 + 2 * len(set(args.batch)) if args.device == "cpu" else len(set(args.batch))
+    with tqdm(total=steps, desc="baseline", unit="step", leave=False) as bar:
+        def progress(message: str) -> None:
+            bar.set_postfix_str(message)
+            bar.update(1)
+
+        records = measure_model(prepared.model, prepared.model_name, prepared.spiking, prepared.shape,
+                                settings, prepared.samples, prepared.spike_source, progress)
+    payload = [record.to_dict() for record in records]
+    for data in payload:      # what is written must read back as a counter record
+        CounterRecord.from_dict(data)
+    atomic_write(args.out, lambda tmp: tmp.write_text(json.dumps(payload, indent=2, sort_keys=True)))
+    print(_table(records))
+    first = records[0]
+    print(f"spikes counted on: {first.extra['spike_source']}")
+    rates = first.extra["spike_rates"]
+    if rates:
+        print("spike rate (spikes per neuron per step): "
+              + ", ".join(f"{name} {rate:.3g}" for name, rate in rates.items()))
+    onnx = first.extra.get("onnx")
+    if onnx:
+        verdict = "agrees" if onnx["agrees"] else "DISAGREES"
+        print(f"onnxruntime {verdict} with torch: max |diff| {onnx['max_abs_diff_vs_torch']:.3g} "
+              f"(tolerance {onnx['agreement_tolerance']:.3g}) on {onnx['agreement_samples']} samples")
+    print(f"latency measured on {first.latency.source.split(';')[0]}; energy modelled ({first.energy.source})")
+    print(f"wrote {len(records)} records to {args.out}")
+    return 0

@@ -1,0 +1,43 @@
+"""`snn-deploy demo`: the whole pipeline end to end on a small embedded default."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from toolchain.demo import DemoConfig
+
+    d = DemoConfig()
+    parser = sub.add_parser(
+        "demo", help="run the whole pipeline on a small default and write the report",
+        description="Generate a small emulated data set (or use the paper's CARLA seed data), train the deployable "
+                    "SNN, the CNN on DVS and the CNN on RGB briefly, export the SNN to Loihi and TrueNorth, simulate "
+                    "both, time the CPU baselines, and write the report. Every step is a `snn-deploy` subcommand, "
+                    "recorded in RUN/manifest.json.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--out", default="runs/demo", help="run directory")
+    parser.add_argument("--data", choices=("emulated", "carla-seed"), default=d.data)
+    parser.add_argument("--samples", type=int, default=d.samples, help="emulated samples")
+    parser.add_argument("--epochs", type=int, default=d.epochs)
+    parser.add_argument("--channels", type=int, default=d.channels)
+    parser.add_argument("--hidden", type=int, default=d.hidden)
+    parser.add_argument("--downsample", type=int, default=d.downsample)
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--simulate-samples", type=int, default=d.simulate_samples,
+                        help="samples per split on the chip simulators (0: all)")
+    parser.add_argument("--baseline-runs", type=int, default=d.baseline_runs, help="timed runs per baseline")
+    parser.add_argument("--force", action="store_true", help="replace an existing run directory")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from toolchain.demo import DemoConfig, run_demo
+
+    config = DemoConfig(data=args.data, samples=args.samples, seed=args.seed, epochs=args.epochs,
+                        channels=args.channels, hidden=args.hidden, downsample=args.downsample,
+                        simulate_samples=args.simulate_samples, baseline_runs=args.baseline_runs)
+    run_demo(args.out, config, force=args.force, argv=["snn-deploy", *sys.argv[1:]])
+    return 0

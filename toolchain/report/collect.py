@@ -1,0 +1,86 @@
+"""Gather what the pipeline's commands wrote into a run directory (JSON only, nothing retrained)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hw_targets.counters import CounterRecord
+from toolchain.errors import ToolchainError
+from toolchain.run_manifest import RunManifest
+
+
+@dataclass
+class TrainedModel:
+    model: str
+    source: str                 # path of the metrics JSON, relative to the run directory
+    data: str                   # data source spec
+    seed: int
+    metrics: dict               # split -> classification report (toolchain.metrics)
+    history: list[dict]
+    curves: str | None          # relative path of the curves PNG, if any
+
+
+@dataclass
+class Record:
+    record: CounterRecord
+    source: str                 # relative path of the JSON it came from
+
+
+@dataclass
+class RunData:
+    run_dir: Path
+    manifest: RunManifest | None
+    trained: list[TrainedModel] = field(default_factory=list)
+    simulated: list[Record] = field(default_factory=list)     # neuromorphic targets
+    baselines: list[Record] = field(default_factory=list)     # CPU/GPU
+    exports: list[tuple[str, dict]] = field(default_factory=list)
+    data_stats: tuple[str, dict] | None = None
+
+
+def _read_json(path: Path, run_dir: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ToolchainError(f"{path.relative_to(run_dir)}: not readable JSON ({exc})") from exc
+
+
+def _records(payload, where: str) -> list[CounterRecord]:
+    """A counter-record file holds one record, a list of them, or {"records": [...]}."""
+    items = payload.get("records", [payload]) if isinstance(payload, dict) else payload
+    out = []
+    for item in items:
+        try:
+            out.append(CounterRecord.from_dict(item))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ToolchainError(f"{where}: not a snn-deploy counter record ({exc})") from exc
+    return out
+
+
+def collect_run(run_dir: str | Path) -> RunData:
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ToolchainError(f"run directory not found: {run_dir}")
+    run = RunData(run_dir=run_dir, manifest=RunManifest.read(run_dir))
+    for path in sorted(run_dir.glob("train/*/metrics.json")):
+        data = _read_json(path, run_dir)
+        curves = path.parent / "curves.png"
+        run.trained.append(TrainedModel(
+            model=data["model_name"], source=str(path.relative_to(run_dir)),
+            data=str(data.get("data_config", {}).get("source", "?")), seed=int(data.get("seed", -1)),
+            metrics=data["metrics"], history=data.get("history", []),
+            curves=str(curves.relative_to(run_dir)) if curves.is_file() else None))
+    for folder, bucket in (("simulate", run.simulated), ("baseline", run.baselines)):
+        for path in sorted(run_dir.glob(f"{folder}/*.json")):
+            rel = str(path.relative_to(run_dir))
+            bucket.extend(Record(r, rel) for r in _records(_read_json(path, run_dir), rel))
+    for path in sorted(run_dir.glob("export/*/export.json")):
+        run.exports.append((str(path.relative_to(run_dir)), _read_json(path, run_dir)))
+    stats = run_dir / "data" / "stats.json"
+    if stats.is_file():
+        run.data_stats = (str(stats.relative_to(run_dir)), _read_json(stats, run_dir))
+    if not (run.trained or run.simulated or run.baselines or run.data_stats):
+        raise ToolchainError(f"{run_dir}: nothing to report (no data/stats.json, train/*/metrics.json, "
+                             f"simulate/*.json or baseline/*.json)")
+    return run
