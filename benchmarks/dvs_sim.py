@@ -96,10 +96,12 @@ def main() -> None:
             share = s.get("light_box_event_share_on_change")
             rows.append([split, name, s["samples"], f"{s['events_per_pixel_per_observation']:.4f}",
                          f"{s['events_per_sample_mean']:.0f}", f"{s['on_off_ratio']:.2f}",
-                         "n/a" if share is None else f"{share:.3f}"])
+                         f"{s['change_hotspot_share']:.3f}", "n/a" if share is None else f"{share:.3f}"])
     print("\nstatistics, emulated vs CARLA seed")
     print(tabulate(rows, headers=["split", "source", "samples", "events/px/obs", "events/sample", "ON/OFF",
-                                  "light-box share on change"]))
+                                  "change-hotspot share", "light-box share on change"]))
+    print("change-hotspot share: share of a change frame's events in its densest 24x24 box of new activity "
+          "(same estimator on both sources); light-box share: inside the true light box (emulated only).")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ moving by a fraction of a pixel changes the image smoothly, as a real camera int
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,11 +27,16 @@ class Patch:
 
 
 def _box(x0: float, y0: float, x1: float, y1: float, width: int, height: int):
-    ix0, iy0 = max(int(np.floor(x0)), 0), max(int(np.floor(y0)), 0)
-    ix1, iy1 = min(int(np.ceil(x1)), width), min(int(np.ceil(y1)), height)
+    ix0, iy0 = max(math.floor(x0), 0), max(math.floor(y0), 0)
+    ix1, iy1 = min(math.ceil(x1), width), min(math.ceil(y1), height)
     if ix1 <= ix0 or iy1 <= iy0:
         return None
     return ix0, iy0, ix1, iy1
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    # np.clip's Python wrapper costs more than the work on these small patches
+    return np.minimum(np.maximum(a, 0.0), 1.0)
 
 
 def rect(x0: float, y0: float, x1: float, y1: float, width: int, height: int) -> Patch | None:
@@ -41,8 +47,8 @@ def rect(x0: float, y0: float, x1: float, y1: float, width: int, height: int) ->
     ix0, iy0, ix1, iy1 = b
     xs = np.arange(ix0, ix1, dtype=np.float32)
     ys = np.arange(iy0, iy1, dtype=np.float32)
-    cx = np.clip(np.minimum(xs + 1, x1) - np.maximum(xs, x0), 0, 1)
-    cy = np.clip(np.minimum(ys + 1, y1) - np.maximum(ys, y0), 0, 1)
+    cx = _unit(np.minimum(xs + 1, x1) - np.maximum(xs, x0))
+    cy = _unit(np.minimum(ys + 1, y1) - np.maximum(ys, y0))
     return Patch(iy0, ix0, (cy[:, None] * cx[None, :]).astype(np.float32))
 
 
@@ -52,39 +58,39 @@ def ellipse(cx: float, cy: float, rx: float, ry: float, width: int, height: int)
     if b is None:
         return None
     ix0, iy0, ix1, iy1 = b
-    xs = (np.arange(ix0, ix1, dtype=np.float32) + 0.5 - cx) / rx
-    ys = (np.arange(iy0, iy1, dtype=np.float32) + 0.5 - cy) / ry
+    xs = (np.arange(ix0, ix1, dtype=np.float32) + (0.5 - cx)) * (1.0 / rx)
+    ys = (np.arange(iy0, iy1, dtype=np.float32) + (0.5 - cy)) * (1.0 / ry)
     d = np.sqrt(ys[:, None] ** 2 + xs[None, :] ** 2)
-    cov = np.clip((1.0 - d) * min(rx, ry) + 0.5, 0, 1)
-    return Patch(iy0, ix0, cov.astype(np.float32))
+    cov = _unit((1.0 - d) * min(rx, ry) + 0.5)
+    return Patch(iy0, ix0, cov.astype(np.float32, copy=False))
 
 
 def polygon(points: list[tuple[float, float]], width: int, height: int) -> Patch | None:
     """Convex polygon, vertices (x, y) in either winding order."""
-    pts = np.asarray(points, dtype=np.float64)
-    b = _box(pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max(), width, height)
+    pts = [(float(x), float(y)) for x, y in points]
+    xs_, ys_ = [q[0] for q in pts], [q[1] for q in pts]
+    b = _box(min(xs_), min(ys_), max(xs_), max(ys_), width, height)
     if b is None:
         return None
     ix0, iy0, ix1, iy1 = b
     px = np.arange(ix0, ix1, dtype=np.float32)[None, :] + 0.5
     py = np.arange(iy0, iy1, dtype=np.float32)[:, None] + 0.5
-    nxt = np.roll(pts, -1, axis=0)
-    area = float(np.sum(pts[:, 0] * nxt[:, 1] - nxt[:, 0] * pts[:, 1]))
+    nxt = pts[1:] + pts[:1]
+    area = sum(ax * by - bx * ay for (ax, ay), (bx, by) in zip(pts, nxt))
     sign = 1.0 if area > 0 else -1.0
     dist = None
-    for (ax, ay), (bx, by) in zip(pts.tolist(), nxt.tolist()):
+    for (ax, ay), (bx, by) in zip(pts, nxt):
         ex, ey = bx - ax, by - ay
-        norm = (ex * ex + ey * ey) ** 0.5
+        norm = math.hypot(ex, ey)
         if norm < 1e-9:
             continue
         # signed distance to the edge line, positive inside
-        a, b = sign * ex / norm, -sign * ey / norm
-        d = (py * a - ay * a) + (px * b - ax * b)
+        a, b_ = sign * ex / norm, -sign * ey / norm
+        d = (py * a + (-ay * a - ax * b_)) + px * b_
         dist = d if dist is None else np.minimum(dist, d)
     if dist is None:
         return None
-    cov = np.clip(dist + 0.5, 0, 1)
-    return Patch(iy0, ix0, cov.astype(np.float32))
+    return Patch(iy0, ix0, _unit(dist + 0.5).astype(np.float32, copy=False))
 
 
 def paint(img: np.ndarray, patch: Patch | None, colour, alpha: float | np.ndarray = 1.0,

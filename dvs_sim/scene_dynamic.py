@@ -18,7 +18,7 @@ import numpy as np
 
 from dvs_sim import scene_draw as draw
 from dvs_sim.scene_layout import SceneParams, camera_of, shake_at, zoom_at
-from dvs_sim.scene_static import _lambert, _tint, draw_tree, lamp_geometry, static_layer
+from dvs_sim.scene_static import draw_tree, lamp_geometry, lit_colour, static_layer, surface_light
 from dvs_sim.scene_textures import hash_uniform
 from dvs_sim.weather import get_weather
 
@@ -71,7 +71,7 @@ class Renderer:
         self.splash_period = rng.uniform(0.12, 0.35, m)
         self.splash_phase = rng.uniform(0, 1, m)
         self.splash_y0 = int(math.ceil(p.horizon_y + 0.03 * p.height))
-        self.agent_level = _lambert(self.w, (0.0, 0.3, -1.0))
+        self.agent_level = surface_light(self.w, (0.0, 0.3, -1.0))
         self.sway_trees = [t for t in p.trees if t[5] != 0.0]
         self.leaf = self.static.leaf
         self.lamps = [lamp_geometry(self.cam, p.light_x_m, p.light_z_m, p.light_top_m,
@@ -85,7 +85,6 @@ class Renderer:
     # ---------------------------------------------------------------------------- frame
     def frame(self, t_s: float) -> np.ndarray:
         """uint8 [H, W, 3] RGB at sequence time t_s (seconds)."""
-        p = self.p
         t = float(t_s)
         img = self.static.rgb.copy()
         self._lamps(img, t)
@@ -94,8 +93,10 @@ class Renderer:
         self._splashes(img, t)
         img = self._warp(img, t)
         self._rain(img, t)
-        np.clip(img, 0.0, 1.0, out=img)
-        return (img * 255.0 + 0.5).astype(np.uint8)
+        img *= 255.0
+        img += 0.5
+        np.clip(img, 0.0, 255.0, out=img)
+        return img.astype(np.uint8)
 
     # ---------------------------------------------------------------------------- lamps
     def _lamps(self, img: np.ndarray, t: float) -> None:
@@ -109,7 +110,7 @@ class Renderer:
             glow = w.lamp_glow * (0.6 if z > p.light_z_m + 1 else 1.0)
             draw.add_glow(img, cx, cy, max(1.6 * r, 1.0), LAMP_ON[lit], glow)
             if self.night:
-                draw.add_glow(img, cx, cy, 5.0 * r, LAMP_ON[lit], 0.25 * glow)
+                draw.add_glow(img, cx, cy, 3.0 * r, LAMP_ON[lit], 0.15 * glow)
             if w.wetness > 0:
                 # a lamp at height Y mirrors to the row of -Y on a wet road
                 lamp_y = top - hh * (lit + 0.5) / 3.0
@@ -138,9 +139,10 @@ class Renderer:
     def _shade(self, colour, z: float, x_px: float, y_px: float) -> np.ndarray:
         """Agent colour lit like the ground it stands on, then hazed by its depth."""
         H, W = self.p.height, self.p.width
-        level = float(self.static.light[int(np.clip(y_px, 0, H - 1)), int(np.clip(x_px, 0, W - 1))])
+        iy, ix = min(max(int(y_px), 0), H - 1), min(max(int(x_px), 0), W - 1)
+        level = float(self.static.light[iy, ix])
         level = max(level, 0.6 * self.agent_level) if not self.night else level
-        c = _tint(colour, self.w, level)
+        c = lit_colour(colour, self.w, level)
         fw = float(self.static.fog_weight(z))
         return c + fw * (np.asarray(self.w.fog_colour, np.float32) - c)
 

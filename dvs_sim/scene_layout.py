@@ -85,7 +85,11 @@ class SceneParams:
             raise DataError(f"light_box {self.light_box} lies outside the {self.width}x{self.height} image")
 
     def to_dict(self) -> dict:
-        """Plain JSON-compatible dict (tuples become lists)."""
+        """Plain dict of numbers, strings, None and (nested) tuples.
+
+        It holds None and ragged tuples, which HDF5 attributes cannot: store it as one JSON
+        string (`json.dumps(p.to_dict())`); `from_dict(json.loads(s))` gives `p` back.
+        """
         return asdict(self)
 
     @classmethod
@@ -193,9 +197,11 @@ def sample_scene(rng: np.random.Generator, weather: str, width: int = 512, heigh
     vp_x = width / 2 + rng.uniform(-0.03, 0.03) * width
     horizon = height * rng.uniform(0.49, 0.54)
     cam_h = rng.uniform(1.7, 2.4)
-    creeping = bool(rng.random() < 0.5) if ego_motion is None else bool(ego_motion)
-    ego_speed = rng.uniform(0.3, 1.5) if creeping else 0.0
-    shake_amp = (rng.uniform(0.3, 2.0) * k, rng.uniform(0.2, 1.2) * k) if shake else (0.0, 0.0)
+    # Most cars wait still at a red light (CARLA's seed data barely shows ego motion); some creep.
+    # Shake is engine idle and road vibration: up to about 3 px peak to peak.
+    creeping = bool(rng.random() < 0.35) if ego_motion is None else bool(ego_motion)
+    ego_speed = rng.uniform(0.2, 1.0) if creeping else 0.0
+    shake_amp = (rng.uniform(0.2, 1.5) * k, rng.uniform(0.1, 0.8) * k) if shake else (0.0, 0.0)
     shake_f = tuple(_r(v) for v in rng.uniform(0.6, 3.5, 4))
     shake_ph = tuple(_r(v) for v in rng.uniform(0, 2 * math.pi, 4))
 
@@ -288,18 +294,25 @@ def sample_scene(rng: np.random.Generator, weather: str, width: int = 512, heigh
     cars, oncoming, pedestrians = [], [], []
     if agents:
         lanes = (cross_near + 0.3 * (cross_far - cross_near), cross_near + 0.7 * (cross_far - cross_near))
+        # one speed per lane and gaps between cars, so that cars never drive through each other
+        lane_speed = (rng.uniform(3.0, 10.0), -rng.uniform(3.0, 10.0))   # right-hand traffic
+        lane_cars: list[list[float]] = [[], []]
         for _ in range(int(rng.integers(0, 4))):
             lane = int(rng.integers(2))
-            speed = rng.uniform(3.0, 10.0) * (1 if lane == 0 else -1)   # right-hand traffic
             z = lanes[lane]
-            cars.append((_r(z), _r(rng.uniform(-0.9, 0.9) * z * width / (2 * focal)), _r(speed),
-                         _r(rng.uniform(3.8, 4.8)), _r(rng.uniform(1.35, 1.65)), *_colour(rng, CAR_COLOURS)))
+            length = rng.uniform(3.8, 4.8)
+            x_mid = rng.uniform(-0.9, 0.9) * z * width / (2 * focal)
+            if any(abs(x_mid - other) < length + 3.0 for other in lane_cars[lane]):
+                continue
+            lane_cars[lane].append(x_mid)
+            cars.append((_r(z), _r(x_mid), _r(lane_speed[lane]), _r(length), _r(rng.uniform(1.35, 1.65)),
+                         *_colour(rng, CAR_COLOURS)))
         if rng.random() < 0.4:
             oncoming.append((_r(0.5 * (centre + left_kerb)), _r(rng.uniform(cross_near, cross_far + 30)),
                              _r(rng.uniform(2.0, 9.0)), _r(rng.uniform(1.7, 1.9)), _r(rng.uniform(1.4, 1.6)),
                              *_colour(rng, CAR_COLOURS)))
         for _ in range(int(rng.integers(0, 4))):
-            z = (cross_near - 1.6) if rng.random() < 0.6 else (cross_far + 1.5)
+            z = ((cross_near - 1.6) if rng.random() < 0.6 else (cross_far + 1.5)) + rng.uniform(-0.5, 0.5)
             speed = rng.uniform(0.8, 1.7) * (1 if rng.random() < 0.5 else -1)
             x_mid = rng.uniform(left_kerb - 1.0, right_kerb + 1.0)
             pedestrians.append((_r(z), _r(x_mid), _r(speed), _r(rng.uniform(1.55, 1.9)),

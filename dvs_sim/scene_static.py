@@ -12,6 +12,7 @@ and `StaticLayer.depth` float32 [H, W] metres (inf = sky), which moving agents t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from dvs_sim import scene_draw as draw
 from dvs_sim.scene_layout import Camera, SceneParams, camera_of
-from dvs_sim.scene_textures import fractal_noise, value_noise
+from dvs_sim.scene_textures import fractal_noise, sample_wrapped, value_noise
 from dvs_sim.weather import Weather, get_weather
 
 FAR_Z = 300.0   # depth of the tree line on the horizon, metres
@@ -32,7 +33,7 @@ class StaticLayer:
     light: np.ndarray         # float32 [H, W] light level on the ground (for moving agents' shading)
     ground_z: np.ndarray      # float32 [H] depth of the ground at each row (inf above the horizon)
     leaf: np.ndarray          # float32 [64, 64] leaf texture for swaying crowns
-    fog_weight: "callable"
+    fog_weight: Callable[[float], float]   # haze blend weight at a depth in metres
 
 
 def sun_vector(w: Weather) -> np.ndarray:
@@ -45,11 +46,12 @@ def fog_weight(w: Weather, depth) -> np.ndarray:
     return 1.0 - np.exp(-w.fog_density_per_m * np.minimum(depth, 600.0))
 
 
-def _lambert(w: Weather, normal) -> float:
+def surface_light(w: Weather, normal) -> float:
+    """Light level on a surface facing `normal`: ambient plus Lambertian sun."""
     return w.ambient + w.sun_intensity * max(0.0, float(np.dot(sun_vector(w), normal)))
 
 
-def _tint(colour, w: Weather, level: float) -> np.ndarray:
+def lit_colour(colour, w: Weather, level: float) -> np.ndarray:
     """Albedo lit by ambient sky light plus sun light of the weather's colour."""
     c = np.asarray(colour, dtype=np.float32)
     sun_share = 0.0 if level <= 0 else max(level - w.ambient, 0.0) / level
@@ -57,8 +59,9 @@ def _tint(colour, w: Weather, level: float) -> np.ndarray:
     return c * level * light
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=8)
 def static_layer(p: SceneParams) -> StaticLayer:
+    """The static layer of `p`, built once per parameter set (arrays are read-only)."""
     return _build(p)
 
 
@@ -76,8 +79,8 @@ def _build(p: SceneParams) -> StaticLayer:
         _side_building(rgb, depth, b, p, w, cam, rng)
     for b in p.front_buildings:
         _front_building(rgb, depth, b, p, w, cam, rng)
-    leaf = fractal_noise(rng, 64, 64, 6, octaves=3)
-    bark = fractal_noise(rng, 64, 16, 4, octaves=3)
+    leaf = fractal_noise(rng, 64, 64, 6, octaves=3, periodic=True)
+    bark = fractal_noise(rng, 64, 16, 4, octaves=3, periodic=True)
     for t in p.trees:
         if t[5] == 0.0:           # swaying trees are drawn per frame
             draw_tree(rgb, depth, t, 0.0, p, w, cam, leaf, bark)
@@ -98,8 +101,11 @@ def _build(p: SceneParams) -> StaticLayer:
     fw = fog_weight(w, depth)
     fw[~np.isfinite(depth)] = 0.0
     rgb += fw[..., None] * (np.asarray(w.fog_colour, dtype=np.float32) - rgb)
-    return StaticLayer(rgb=rgb, depth=depth, light=ground["light"], ground_z=ground["row_z"],
-                       leaf=leaf, fog_weight=lambda d: fog_weight(w, d))
+    layer = StaticLayer(rgb=rgb, depth=depth, light=ground["light"], ground_z=ground["row_z"],
+                        leaf=leaf, fog_weight=lambda d: fog_weight(w, d))
+    for a in (layer.rgb, layer.depth, layer.light, layer.ground_z, layer.leaf):
+        a.flags.writeable = False      # shared by every frame through the cache
+    return layer
 
 
 # ----------------------------------------------------------------------------------- sky
@@ -155,15 +161,11 @@ def _ground(rgb, depth, p, w, cam, rng) -> dict:
     road = d_road <= 0
 
     # textures in world coordinates, faded where a pixel covers more than the texture's grain
-    tex = value_noise(rng, 256, 256, 64, 64) * 0.6 + value_noise(rng, 256, 256, 16, 16) * 0.4
-    patch = value_noise(rng, 256, 256, 10, 10)
-    u = (np.floor(X * 10) % 256).astype(np.intp)
-    v = (np.floor(np.broadcast_to(Z, X.shape) * 10) % 256).astype(np.intp)
-    fine = tex[v, u] - 0.5
+    tex = value_noise(rng, 256, 256, 64, 64, True) * 0.6 + value_noise(rng, 256, 256, 16, 16, True) * 0.4
+    patch = value_noise(rng, 256, 256, 10, 10, True)
+    fine = sample_wrapped(tex, X * 10, np.broadcast_to(Z, X.shape) * 10) - 0.5     # 10 cm texels
     fade = np.clip(0.12 / np.maximum(pix_x, pix_z * 0.3), 0, 1)
-    pu = (np.floor(X * 6) % 256).astype(np.intp)        # a 43 m tile, smooth at 17 cm texels
-    pv = (np.floor(np.broadcast_to(Z, X.shape) * 6) % 256).astype(np.intp)
-    coarse = patch[pv, pu] - 0.5
+    coarse = sample_wrapped(patch, X * 6, np.broadcast_to(Z, X.shape) * 6) - 0.5    # a 43 m tile
 
     wet = w.wetness
     asphalt = np.float32(0.60 * (1 - 0.5 * wet)) + 0.10 * fine * fade + 0.08 * coarse
@@ -210,6 +212,10 @@ def _ground(rgb, depth, p, w, cam, rng) -> dict:
         for lx, lz, lh, arm in p.street_lamps:
             hx = lx + arm * 1.6
             lamp_light += w.street_lights * 1.4 * np.exp(-((X - hx) ** 2 + (Zb - lz) ** 2) / (2 * (0.5 * lh) ** 2))
+    if w.headlights > 0:
+        # low beams: a pool a few metres ahead of the bonnet fading with distance
+        lamp_light += (w.headlights * np.exp(-np.maximum(Zb - 6.0, 0) / 9.0) * np.clip((Zb - 2.0) / 3.0, 0, 1)
+                       * np.exp(-0.5 * (X / (1.2 + 0.12 * Zb)) ** 2)).astype(np.float32)
     lamp_col = np.asarray((1.0, 0.82, 0.55), np.float32)
     ground_rgb = alb * (level[..., None] * tint + lamp_light[..., None] * lamp_col)
     rgb[y0:] = ground_rgb
@@ -264,14 +270,13 @@ def _cast_shadows(X, Z, p, w, s, rng) -> np.ndarray:
 # ----------------------------------------------------------------------------- far things
 def _tree_line(rgb, depth, p, w, cam, rng) -> None:
     H, W = p.height, p.width
-    cols = np.arange(W)
     prof = value_noise(rng, 1, W, 1, 6)[0] * 0.6 + value_noise(rng, 1, W, 1, 30)[0] * 0.4
     top = cam.yh - (0.03 + 0.09 * prof) * H
     rows = np.arange(H, dtype=np.float32)[:, None] + 0.5
     cov = np.clip(rows - top[None, :], 0, 1) * (rows < cam.yh + 1.0)
     leaf = fractal_noise(rng, H, W, 40, octaves=2)
-    level = _lambert(w, (0.0, 0.3, -0.95))
-    base = _tint((0.16, 0.30, 0.13), w, level)
+    level = surface_light(w, (0.0, 0.3, -0.95))
+    base = lit_colour((0.16, 0.30, 0.13), w, level)
     colour = base[None, None, :] * (0.7 + 0.6 * leaf)[..., None]
     fw = fog_weight(w, FAR_Z * 0.4)
     colour = colour + fw * (np.asarray(w.fog_colour, np.float32) - colour)
@@ -279,7 +284,6 @@ def _tree_line(rgb, depth, p, w, cam, rng) -> None:
     a = (cov * vis)[..., None]
     rgb += a * (colour - rgb)
     depth[vis & (cov > 0.5)] = FAR_Z
-    del cols
 
 
 def _windows(u: np.ndarray, v: np.ndarray, pix_u, pix_v, lit_share: float, rng, w: Weather):
@@ -288,7 +292,7 @@ def _windows(u: np.ndarray, v: np.ndarray, pix_u, pix_v, lit_share: float, rng, 
     idx = (np.floor(u / 3.0) * 31 + np.floor(v / 3.0) * 7).astype(np.int64) % 997
     lit_table = rng.random(997) < lit_share
     lit = lit_table[idx]
-    glass = _tint((0.16, 0.20, 0.26), w, _lambert(w, (0, 0.2, -1)) + 0.2)
+    glass = lit_colour((0.16, 0.20, 0.26), w, surface_light(w, (0, 0.2, -1)) + 0.2)
     warm = np.asarray((1.0, 0.82, 0.45), np.float32)
     colour = np.where(lit[..., None], warm, glass)
     return cov, colour
@@ -321,8 +325,8 @@ def _side_building(rgb, depth, b, p, w, cam, rng) -> None:
     pix_u = np.abs(Zc * Zc / (cam.f * abs(x)))[None, :]
     cov = np.clip(np.minimum(V, hgt + roof_h - V) / pix_v + 0.5, 0, 1) * ok[None, :]
     normal = (1.0, 0.0, 0.0) if x < 0 else (-1.0, 0.0, 0.0)
-    lw = _tint(wall, w, _lambert(w, normal))
-    lr = _tint(roof, w, _lambert(w, (normal[0] * 0.5, 0.8, 0.0)))
+    lw = lit_colour(wall, w, surface_light(w, normal))
+    lr = lit_colour(roof, w, surface_light(w, (normal[0] * 0.5, 0.8, 0.0)))
     colour = np.where((V > hgt)[..., None], lr, lw)
     noise = (0.92 + 0.16 * rng.random((1, V.shape[1]), dtype=np.float32))
     colour = colour * noise[..., None]
@@ -349,7 +353,7 @@ def _front_building(rgb, depth, b, p, w, cam, rng) -> None:
     x0, x1, z, hgt, roof_h = b[:5]
     wall, roof = b[5:8], b[8:11]
     H, W = p.height, p.width
-    level = _lambert(w, (0, 0, -1))
+    level = surface_light(w, (0, 0, -1))
     patch = draw.rect(cam.x(x0, z), cam.y(hgt, z), cam.x(x1, z), cam.y(0, z), W, H)
     if patch is None:
         return
@@ -357,7 +361,7 @@ def _front_building(rgb, depth, b, p, w, cam, rng) -> None:
     xs = (np.arange(patch.x0, patch.x0 + pw, dtype=np.float32) + 0.5 - cam.cx) * z / cam.f
     ys = cam.h - (np.arange(patch.y0, patch.y0 + ph, dtype=np.float32) + 0.5 - cam.yh) * z / cam.f
     U, V = np.meshgrid(xs - x0, ys)
-    colour = np.broadcast_to(_tint(wall, w, level), (ph, pw, 3)).copy()
+    colour = np.broadcast_to(lit_colour(wall, w, level), (ph, pw, 3)).copy()
     wc, wcol = _windows(U, V, z / cam.f, z / cam.f, w.lit_windows, rng, w)
     wc = wc * (V < hgt - 0.3) * (U > 0.5) * (U < x1 - x0 - 0.5)
     colour += wc[..., None] * (wcol - colour)
@@ -367,12 +371,12 @@ def _front_building(rgb, depth, b, p, w, cam, rng) -> None:
     over = 0.4
     tri = draw.polygon([(cam.x(x0 - over, z), eave), (cam.x(x1 + over, z), eave),
                         (cam.x(0.5 * (x0 + x1), z), ridge)], W, H)
-    draw.paint(rgb, tri, _tint(roof, w, _lambert(w, (0, 0.6, -0.8))), depth=depth, z=z, write_depth=True)
+    draw.paint(rgb, tri, lit_colour(roof, w, surface_light(w, (0, 0.6, -0.8))), depth=depth, z=z, write_depth=True)
 
 
 def crown_colour(w: Weather, conifer: bool) -> np.ndarray:
     base = (0.12, 0.30, 0.12) if conifer else (0.22, 0.40, 0.14)
-    return _tint(base, w, _lambert(w, (0, 0.5, -0.85)))
+    return lit_colour(base, w, surface_light(w, (0, 0.5, -0.85)))
 
 
 def draw_trunk(rgb, depth, t, p, w, cam, bark) -> None:
@@ -384,7 +388,7 @@ def draw_trunk(rgb, depth, t, p, w, cam, bark) -> None:
         return
     ph, pw = patch.cov.shape
     tex = bark[np.arange(ph) % 64][:, np.arange(pw) % 16]
-    colour = _tint((0.30, 0.22, 0.15), w, _lambert(w, (0, 0, -1)))[None, None, :] * (0.7 + 0.6 * tex)[..., None]
+    colour = lit_colour((0.30, 0.22, 0.15), w, surface_light(w, (0, 0, -1)))[None, None, :] * (0.7 + 0.6 * tex)[..., None]
     draw.paint(rgb, patch, colour, depth=depth, z=z, write_depth=True)
 
 
@@ -421,7 +425,7 @@ def draw_tree(rgb, depth, t, sway_px: float, p, w, cam, leaf, bark, write_depth:
         lx = (np.arange(patch.x0, patch.x0 + pw) - off) % 64
         tex = leaf[ly][:, lx]
         colour = col[None, None, :] * (0.55 + 0.8 * tex)[..., None]
-        cov = patch.cov * np.clip(0.6 + 1.5 * (tex - 0.3), 0, 1) ** 0.5
+        cov = patch.cov * np.sqrt(np.minimum(np.maximum(0.6 + 1.5 * (tex - 0.3), 0.0), 1.0))
         patch = draw.Patch(patch.y0, patch.x0, cov.astype(np.float32))
         draw.paint(rgb, patch, colour, depth=depth, z=z, write_depth=write_depth)
 
@@ -429,7 +433,7 @@ def draw_tree(rgb, depth, t, sway_px: float, p, w, cam, leaf, bark, write_depth:
 def _street_lamp(rgb, depth, lamp, p, w, cam) -> None:
     x, z, hgt, arm = lamp
     H, W = p.height, p.width
-    grey = _tint((0.45, 0.46, 0.48), w, _lambert(w, (0, 0, -1)))
+    grey = lit_colour((0.45, 0.46, 0.48), w, surface_light(w, (0, 0, -1)))
     pw = 0.14
     draw.paint(rgb, draw.rect(cam.x(x - pw / 2, z), cam.y(hgt, z), cam.x(x + pw / 2, z), cam.y(0, z), W, H),
                grey, depth=depth, z=z, write_depth=True)
@@ -470,7 +474,7 @@ def _fence(rgb, depth, p, w, cam) -> None:
     pickets = _band(Zc[None, :] % 0.2, 0.1, 0.045, pix_u) * np.clip((1.0 - V) / pix_v + 0.5, 0, 1)
     rails = (_band(V, 0.3, 0.04, pix_v) + _band(V, 0.8, 0.04, pix_v))
     cov = np.clip(np.maximum(pickets, rails) * (V > 0) * ok[None, :], 0, 1)
-    colour = np.broadcast_to(_tint((0.88, 0.88, 0.86), w, _lambert(w, (-1, 0, 0))), cov.shape + (3,))
+    colour = np.broadcast_to(lit_colour((0.88, 0.88, 0.86), w, surface_light(w, (-1, 0, 0))), cov.shape + (3,))
     _paint_field(rgb, depth, iy0, ix0, cov, colour, np.broadcast_to(Zc[None, :], cov.shape))
 
 
@@ -478,12 +482,12 @@ def _parked_car(rgb, depth, car, w, cam, p) -> None:
     x, z, cw, ch = car[:4]
     paint = np.asarray(car[4:7], np.float32)
     H, W = p.height, p.width
-    level = _lambert(w, (0, 0.3, -1))
+    level = surface_light(w, (0, 0.3, -1))
     body = draw.rect(cam.x(x - cw / 2, z), cam.y(ch * 0.62, z), cam.x(x + cw / 2, z), cam.y(0.25, z), W, H)
-    draw.paint(rgb, body, _tint(paint, w, level), depth=depth, z=z, write_depth=True)
+    draw.paint(rgb, body, lit_colour(paint, w, level), depth=depth, z=z, write_depth=True)
     cabin = draw.polygon([(cam.x(x - cw * 0.45, z), cam.y(ch * 0.62, z)), (cam.x(x + cw * 0.45, z), cam.y(ch * 0.62, z)),
                           (cam.x(x + cw * 0.36, z), cam.y(ch, z)), (cam.x(x - cw * 0.36, z), cam.y(ch, z))], W, H)
-    draw.paint(rgb, cabin, _tint((0.1, 0.12, 0.15), w, level + 0.1), depth=depth, z=z, write_depth=True)
+    draw.paint(rgb, cabin, lit_colour((0.1, 0.12, 0.15), w, level + 0.1), depth=depth, z=z, write_depth=True)
     for sgn in (-1, 1):
         tl = draw.rect(cam.x(x + sgn * cw * 0.42 - 0.1, z), cam.y(ch * 0.58, z),
                        cam.x(x + sgn * cw * 0.42 + 0.1, z), cam.y(ch * 0.48, z), W, H)
@@ -495,12 +499,12 @@ def _parked_car(rgb, depth, car, w, cam, p) -> None:
 
 def _light_pole_and_housing(rgb, depth, x, z, top, hw, hh, w, cam, p) -> None:
     H, W = p.height, p.width
-    level = _lambert(w, (0, 0, -1))
-    pole = _tint((0.42, 0.43, 0.45), w, level)
+    level = surface_light(w, (0, 0, -1))
+    pole = lit_colour((0.42, 0.43, 0.45), w, level)
     pw = 0.13
     draw.paint(rgb, draw.rect(cam.x(x - pw / 2, z), cam.y(top - 0.2, z), cam.x(x + pw / 2, z), cam.y(0, z), W, H),
                pole, depth=depth, z=z + 0.05, write_depth=True)
-    housing = _tint((0.07, 0.07, 0.075), w, level)
+    housing = lit_colour((0.07, 0.07, 0.075), w, level)
     back = draw.rect(cam.x(x - hw / 2 - 0.05, z), cam.y(top + 0.05, z), cam.x(x + hw / 2 + 0.05, z),
                      cam.y(top - hh - 0.05, z), W, H)
     draw.paint(rgb, back, housing * 1.8 + 0.02, depth=depth, z=z + 0.02, write_depth=True)
@@ -522,17 +526,16 @@ def _reflections(rgb, depth, ground, p, w, rng) -> None:
     if w.wetness <= 0:
         return
     y0 = ground["y0"]
-    H, W = p.height, p.width
+    H = p.height
     yh = p.horizon_y
     rows = np.arange(y0, H)
     mirror = np.clip(np.round(2 * yh - rows - 1).astype(np.intp), 0, H - 1)
     src = rgb[mirror]                                  # [rows, W, 3]
     road = ground["road"]
     fres = np.clip(1.0 - (rows + 0.5 - yh) / (H - yh), 0, 1)[:, None] ** 1.5
-    puddle = fractal_noise(rng, 256, 256, 6, octaves=3)
-    u = (np.floor(ground["X"] * 8) % 256).astype(np.intp)      # 32 m x 64 m tile
-    v = (np.floor(ground["Z"] * 4) % 256).astype(np.intp)
-    pud = np.clip((puddle[v, u] - (1 - w.puddles)) / 0.06, 0, 1)
+    puddle = fractal_noise(rng, 256, 256, 6, octaves=3, periodic=True)
+    level = sample_wrapped(puddle, ground["X"] * 8, ground["Z"] * 4)          # 32 m x 64 m tile
+    pud = np.clip((level - (1 - w.puddles)) / 0.06, 0, 1)
     ripple = 0.75 + 0.5 * ground["fine"]
     weight = w.wetness * (0.15 + 0.45 * fres) * ripple
     weight = np.clip(weight + 0.6 * pud * w.wetness, 0, 0.85) * road

@@ -5,10 +5,16 @@ sun levels, sun angles), clouds, rain streaks and splashes, how wet the road is,
 sensor noise rates the event-camera model adds. Colours are display RGB in [0, 1].
 
 The values are modelling choices tuned by eye against the CARLA seed frames
-(../shared/carla_seed/rgb_data), not measurements. The noise rates follow v2e's conventions
-(shot noise and leak events, each a Poisson rate per pixel in Hz): v2e's default leak rate is
-0.1 Hz, and shot noise is small in daylight and rises to the order of 1 Hz in the dark; here it
-rises with rain (less light reaches the sensor) and darkness.
+(../shared/carla_seed/rgb_data), not measurements. Rain streak counts and opacities were set so
+that rain alone makes about as many active DVS pixels per frame as the seed data's hard-rain
+event frames (about 0.6 % of pixels in 50 ms).
+
+The noise rates follow v2e's conventions: shot noise and leak events, each a Poisson rate per
+pixel in Hz (v2e's own defaults and examples use leak rates of 0.01-0.1 Hz and shot-noise rates
+of 0-5 Hz, shot noise given for the darkest parts of the scene). Shot noise here rises with rain
+(less light reaches the sensor) and darkness. The rates are kept low because CARLA's DVS camera,
+which made the seed data, adds no sensor noise at all; higher rates would swamp the scene's own
+events (0.01-0.015 events per pixel per 100 ms observation in the seed data).
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ class Weather:
     # sensor noise used by the camera model (Poisson rates per pixel, Hz)
     shot_noise_rate_hz: float
     leak_rate_hz: float
+    headlights: float = 0.0       # the ego car's own low beams on the road ahead (night)
 
 
 WEATHERS: dict[str, Weather] = {
@@ -71,7 +78,7 @@ WEATHERS: dict[str, Weather] = {
         rain_angle_deg=0.0, splashes=0,
         wetness=0.0, puddles=0.0,
         street_lights=0.0, lit_windows=0.0, lamp_glow=0.35,
-        shot_noise_rate_hz=0.02, leak_rate_hz=0.1,
+        shot_noise_rate_hz=0.01, leak_rate_hz=0.02,
     ),
     "Noon_Cloudy": Weather(
         name="Noon_Cloudy",
@@ -84,7 +91,7 @@ WEATHERS: dict[str, Weather] = {
         rain_angle_deg=0.0, splashes=0,
         wetness=0.0, puddles=0.0,
         street_lights=0.0, lit_windows=0.0, lamp_glow=0.45,
-        shot_noise_rate_hz=0.05, leak_rate_hz=0.1,
+        shot_noise_rate_hz=0.02, leak_rate_hz=0.02,
     ),
     "Noon_SoftRain": Weather(
         name="Noon_SoftRain",
@@ -93,11 +100,11 @@ WEATHERS: dict[str, Weather] = {
         sun_elevation_deg=60.0, sun_azimuth_deg=20.0, sun_disk=0.0, shadow_strength=0.15,
         cloudiness=0.85, cloud_colour=(0.58, 0.60, 0.64),
         fog_density_per_m=0.008, fog_colour=(0.60, 0.62, 0.66),
-        rain_streaks=260, rain_speed_px_s=1500.0, rain_length_px=10.0, rain_alpha=0.22,
+        rain_streaks=300, rain_speed_px_s=1500.0, rain_length_px=10.0, rain_alpha=0.2,
         rain_angle_deg=6.0, splashes=60,
         wetness=0.45, puddles=0.12,
         street_lights=0.0, lit_windows=0.05, lamp_glow=0.55,
-        shot_noise_rate_hz=0.1, leak_rate_hz=0.1,
+        shot_noise_rate_hz=0.05, leak_rate_hz=0.02,
     ),
     "Noon_HardRain": Weather(
         name="Noon_HardRain",
@@ -106,11 +113,11 @@ WEATHERS: dict[str, Weather] = {
         sun_elevation_deg=60.0, sun_azimuth_deg=-10.0, sun_disk=0.0, shadow_strength=0.05,
         cloudiness=1.0, cloud_colour=(0.45, 0.47, 0.51),
         fog_density_per_m=0.016, fog_colour=(0.52, 0.54, 0.58),
-        rain_streaks=1100, rain_speed_px_s=2200.0, rain_length_px=18.0, rain_alpha=0.28,
-        rain_angle_deg=10.0, splashes=260,
+        rain_streaks=700, rain_speed_px_s=2200.0, rain_length_px=18.0, rain_alpha=0.16,
+        rain_angle_deg=10.0, splashes=200,
         wetness=0.9, puddles=0.3,
         street_lights=0.0, lit_windows=0.1, lamp_glow=0.7,
-        shot_noise_rate_hz=0.2, leak_rate_hz=0.1,
+        shot_noise_rate_hz=0.1, leak_rate_hz=0.02,
     ),
     "Sunset_HardRain": Weather(
         name="Sunset_HardRain",
@@ -119,11 +126,11 @@ WEATHERS: dict[str, Weather] = {
         sun_elevation_deg=11.0, sun_azimuth_deg=4.0, sun_disk=0.9, shadow_strength=0.35,
         cloudiness=0.7, cloud_colour=(0.62, 0.52, 0.48),
         fog_density_per_m=0.014, fog_colour=(0.80, 0.66, 0.52),
-        rain_streaks=1100, rain_speed_px_s=2200.0, rain_length_px=18.0, rain_alpha=0.24,
-        rain_angle_deg=-8.0, splashes=260,
+        rain_streaks=700, rain_speed_px_s=2200.0, rain_length_px=18.0, rain_alpha=0.11,
+        rain_angle_deg=-8.0, splashes=200,
         wetness=0.95, puddles=0.35,
         street_lights=0.3, lit_windows=0.25, lamp_glow=0.8,
-        shot_noise_rate_hz=0.5, leak_rate_hz=0.15,
+        shot_noise_rate_hz=0.2, leak_rate_hz=0.03,
     ),
     "Night": Weather(
         name="Night",
@@ -136,7 +143,7 @@ WEATHERS: dict[str, Weather] = {
         rain_angle_deg=0.0, splashes=0,
         wetness=0.15, puddles=0.0,
         street_lights=1.0, lit_windows=0.4, lamp_glow=1.0,
-        shot_noise_rate_hz=1.5, leak_rate_hz=0.2,
+        shot_noise_rate_hz=1.0, leak_rate_hz=0.05, headlights=0.9,
     ),
 }
 

@@ -112,12 +112,13 @@ def run_stats(args: argparse.Namespace) -> int:
     rows = []
     for split, s in stats["splits"].items():
         share = s.get("light_box_event_share_on_change")
+        hotspot = s.get("change_hotspot_share")
         rows.append([split, s["samples"], s["drive"], s["stop"], f"{s['events_per_sample_mean']:.0f}",
                      f"{s['events_per_pixel_per_observation']:.4f}", f"{s['on_off_ratio']:.2f}",
-                     "n/a" if share is None else f"{share:.3f}"])
+                     "n/a" if hotspot is None else f"{hotspot:.3f}", "n/a" if share is None else f"{share:.3f}"])
     print(f"{stats['source']} ({stats['width']}x{stats['height']})")
     print(tabulate(rows, headers=["split", "samples", "drive", "stop", "events/sample", "events/px/obs",
-                                  "ON/OFF", "light-box share (change)"]))
+                                  "ON/OFF", "hotspot share (change)", "light-box share (change)"]))
     if args.json:
         from pathlib import Path
 
