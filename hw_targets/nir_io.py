@@ -47,33 +47,95 @@ def _where(source: str | None) -> str:
 # ---------------------------------------------------------------- reading
 
 
-def load_graph(source: str | Path | nir.NIRGraph) -> nir.NIRGraph:
-    """A validated NIR graph from a `.nir` file or from a graph object (validated as is)."""
+def load_graph(source: str | Path | nir.NIRGraph, isolate: bool = False,
+               timeout_s: float = 60.0) -> nir.NIRGraph:
+    """A validated NIR graph from a `.nir` file or from a graph object (validated as is).
+
+    isolate=True parses the HDF5 file in a forked child process: a damaged file that crashes
+    or hangs the HDF5 C library (random byte corruption can) then gives a NirGraphError
+    instead of killing the caller. Use it for files from elsewhere; it costs one fork.
+    """
     if isinstance(source, nir.NIRGraph):
         validate_graph(source)
         return source
     path = Path(source)
     if not path.is_file():
-        raise NirGraphError(f"NIR file {path} does not exist")
-    graph = _read_file(path)
+        raise NirGraphError(f"NIR file {path} {'is not a file' if path.exists() else 'does not exist'}")
+    raw = _read_raw_isolated(path, timeout_s) if isolate else read_raw(path)
+    graph = graph_from_dict(raw, source=str(path))
     validate_graph(graph, source=str(path))
     return graph
 
 
-def _read_file(path: Path) -> nir.NIRGraph:
+# A corrupted header can claim a dataset of any size; refuse to allocate more than this.
+MAX_DATASET_BYTES = 1 << 31
+
+
+def read_raw(path: Path) -> dict:
+    """The file's 'node' group as nested dicts of numpy arrays / str; NirGraphError if unreadable."""
     import h5py
-    from nir.serialization import hdf2dict
+
+    def walk(group, where: str) -> dict:
+        out = {}
+        for key, item in group.items():
+            if isinstance(item, h5py.Group):
+                out[key] = walk(item, f"{where}/{key}")
+            elif isinstance(item, h5py.Dataset):
+                nbytes = int(np.prod(item.shape or ())) * item.dtype.itemsize
+                if nbytes > MAX_DATASET_BYTES:
+                    raise NirGraphError(f"{path}: dataset {where}/{key} claims {nbytes} bytes "
+                                        f"(limit {MAX_DATASET_BYTES})")
+                value = item[()]
+                out[key] = value.decode("utf8") if isinstance(value, bytes) else value
+        return out
 
     try:
         with h5py.File(path, "r") as handle:
-            if "node" not in handle:
+            if "node" not in handle or not isinstance(handle["node"], h5py.Group):
                 raise NirGraphError(f"{path}: not a NIR file (no 'node' group)")
-            raw = hdf2dict(handle["node"])
+            return walk(handle["node"], "node")
     except NirGraphError:
         raise
     except Exception as exc:  # h5py raises OSError, KeyError, ValueError... on damaged files
         raise NirGraphError(f"{path}: cannot read NIR file ({_one_line(exc)})") from None
-    return graph_from_dict(raw, source=str(path))
+
+
+def _child_read(path: Path, conn) -> None:
+    try:
+        conn.send(("ok", read_raw(path)))
+    except NirGraphError as exc:
+        conn.send(("error", str(exc)))
+    except BaseException as exc:  # anything else still comes back as one line
+        conn.send(("error", f"{path}: cannot read NIR file ({_one_line(exc)})"))
+    finally:
+        conn.close()
+
+
+def _read_raw_isolated(path: Path, timeout_s: float) -> dict:
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_child_read, args=(path, send), daemon=True)
+    child.start()
+    send.close()
+    try:
+        if not receive.poll(timeout_s):
+            raise NirGraphError(f"{path}: reading took over {timeout_s:g} s; file is damaged or too large")
+        try:
+            status, payload = receive.recv()
+        except (EOFError, OSError):
+            child.join(5)
+            raise NirGraphError(f"{path}: the HDF5 library crashed reading this file "
+                                f"(exit code {child.exitcode}); the file is damaged") from None
+    finally:
+        receive.close()
+        if child.is_alive():
+            child.kill()
+        child.join(5)
+    if status != "ok":
+        raise NirGraphError(payload)
+    return payload
 
 
 def graph_from_dict(raw: dict, source: str | None = None) -> nir.NIRGraph:
@@ -342,9 +404,25 @@ def topological_order(graph: nir.NIRGraph) -> list[str]:
             if remaining[nxt] == 0:
                 ready.append(nxt)
     if len(order) != len(graph.nodes):
-        stuck = next(name for name in graph.nodes if name not in set(order))
-        raise NirGraphError(f"graph has a cycle through node {stuck!r} (recurrent graphs are not supported)")
+        cycle = _find_cycle(pre, set(graph.nodes) - set(order))
+        raise NirGraphError("graph has a cycle " + " -> ".join(repr(n) for n in cycle)
+                            + " (recurrent graphs are not supported)")
     return order
+
+
+def _find_cycle(pre: dict[str, list[str]], stuck: set[str]) -> list[str]:
+    """A cycle among the nodes Kahn's algorithm could not order, in edge direction."""
+    node = min(stuck)
+    for _ in range(len(stuck)):        # walking back len(stuck) steps must land on a cycle
+        node = next(p for p in pre[node] if p in stuck)
+    cycle = [node]
+    while True:
+        node = next(p for p in pre[node] if p in stuck)
+        if node == cycle[0]:
+            break
+        cycle.append(node)
+    cycle.reverse()
+    return cycle + [cycle[0]]
 
 
 def layer_chain(graph: nir.NIRGraph) -> list[str]:
@@ -385,6 +463,21 @@ def _declared(types: object) -> Shape | None:
         return tuple(int(v) for v in array)
     except Exception:
         return None
+
+
+def _declared_input(node: nir.NIRNode) -> Shape | None:
+    """The input shape a node states itself, if any.
+
+    For Conv nodes it comes from `input_shape`: NIR derives input_type as
+    [weight.shape[1], *input_shape], which is C_in / groups, wrong for grouped convolutions.
+    """
+    if isinstance(node, (nir.Conv1d, nir.Conv2d)):
+        if node.input_shape is None:
+            return None
+        spatial = tuple(int(v) for v in np.asarray(node.input_shape).reshape(-1))
+        groups = int(np.asarray(node.groups).reshape(-1)[0])
+        return (int(np.asarray(node.weight).shape[1]) * groups, *spatial)
+    return _declared(getattr(node, "input_type", None))
 
 
 def _spatial_out(size: Shape, kernel: Shape, stride: Shape, padding: Shape, dilation: Shape) -> Shape:
@@ -480,7 +573,7 @@ def infer_shapes(graph: nir.NIRGraph, source: str | None = None) -> dict[str, tu
                 if shape != in_shape:
                     raise NirGraphError(f"{where}edge {src!r} -> {name!r}: shape {list(shape)} differs from "
                                         f"edge {incoming[0][0]!r} -> {name!r} shape {list(in_shape)}")
-            declared_in = _declared(getattr(node, "input_type", None))
+            declared_in = _declared_input(node)
             if declared_in is not None and declared_in != in_shape and not isinstance(node, nir.Output):
                 src = incoming[0][0]
                 raise NirGraphError(f"{where}edge {src!r} -> {name!r}: {src!r} gives shape {list(in_shape)}, "

@@ -166,7 +166,8 @@ def simulate(graph: nir.NIRGraph, x: np.ndarray | dict[str, np.ndarray], semanti
 # ---------------------------------------------------------------- one node
 
 
-def _f32(value: object) -> np.ndarray:
+def _f64(value: object) -> np.ndarray:
+    """Parameters in float64, so derived gains are rounded to float32 once."""
     return np.asarray(value, dtype=np.float64)
 
 
@@ -188,7 +189,7 @@ def run_node(node: nir.NIRNode, x: np.ndarray, semantics: Semantics | str, dt: f
         out = _stateless(node, kind, flat)
         return out.reshape(t_steps, n_batch, *out.shape[1:]).astype(np.float32, copy=False), None
     if kind == "Delay":
-        shift = np.rint(_f32(node.delay) / dt).astype(np.int64).reshape(-1)
+        shift = np.rint(_f64(node.delay) / dt).astype(np.int64).reshape(-1)
         if np.any(shift < 0):
             raise NirGraphError(f"node {name!r} (Delay): negative delay")
         source = x.reshape(t_steps, n_batch, -1)
@@ -199,7 +200,7 @@ def run_node(node: nir.NIRNode, x: np.ndarray, semantics: Semantics | str, dt: f
                 delayed[s:, :, cols] = source[:t_steps - s, :, cols]
         return delayed.reshape(x.shape), None
     if kind == "Threshold":
-        thr = _f32(node.threshold).astype(np.float32)
+        thr = _f64(node.threshold).astype(np.float32)
         spikes = (x >= thr) if profile.spike_at_equal else (x > thr)
         return spikes.astype(np.float32), None
     if kind in ("I", "LI", "IF", "LIF", "CubaLI", "CubaLIF"):
@@ -305,9 +306,9 @@ def _leak(v: np.ndarray, i_in: np.ndarray, tau: np.ndarray, r: np.ndarray, v_lea
         return beta * (v - v_leak) + v_leak + gain * i_in
     if profile.leak_form == "exp_steps":
         alpha = np.exp(-1.0 / steps).astype(np.float32)
-        return alpha * (v - v_leak) + v_leak + r * i_in
+        return alpha * (v - v_leak) + v_leak + r.astype(np.float32) * i_in
     a = (1.0 / steps).astype(np.float32)
-    return v + a * ((r * i_in + v_leak) - v)
+    return v + a * ((r.astype(np.float32) * i_in + v_leak) - v)
 
 
 def _fire(h: np.ndarray, v_th: np.ndarray, v_reset: np.ndarray, profile: Semantics) -> tuple[np.ndarray, np.ndarray]:
@@ -335,7 +336,7 @@ def _neuron(node: nir.NIRNode, kind: str, x: np.ndarray, profile: Semantics, dt:
         v_th = f32(node.v_threshold)
         v_reset = f32(node.v_reset if node.v_reset is not None else np.zeros_like(node.v_threshold))
     if kind in ("I", "IF"):
-        gain = f32(_f32(node.r) * (1.0 if profile.dt_scale == "steps" else dt))
+        gain = f32(_f64(node.r) * (1.0 if profile.dt_scale == "steps" else dt))
         for t in range(t_steps):
             h = v + gain * x[t]
             if kind == "I":
@@ -345,7 +346,7 @@ def _neuron(node: nir.NIRNode, kind: str, x: np.ndarray, profile: Semantics, dt:
                 out[t], v = _fire(h, v_th, v_reset, profile)
         return out, membrane
     if kind in ("LI", "LIF"):
-        tau, r, v_leak = _f32(node.tau), _f32(node.r), f32(node.v_leak)
+        tau, r, v_leak = _f64(node.tau), _f64(node.r), f32(node.v_leak)
         for t in range(t_steps):
             h = _leak(v, x[t], tau, r, v_leak, profile, dt).astype(np.float32, copy=False)
             if kind == "LI":
@@ -356,8 +357,8 @@ def _neuron(node: nir.NIRNode, kind: str, x: np.ndarray, profile: Semantics, dt:
         return out, membrane
     # CubaLI / CubaLIF: tau_syn dI/dt = -I + w_in S; tau_mem dv/dt = (v_leak - v) + r I.
     # The membrane integrates the synaptic current of the previous step (Norse's order).
-    tau_syn, tau_mem, r = _f32(node.tau_syn), _f32(node.tau_mem), _f32(node.r)
-    v_leak, w_in = f32(node.v_leak), _f32(node.w_in)
+    tau_syn, tau_mem, r = _f64(node.tau_syn), _f64(node.tau_mem), _f64(node.r)
+    v_leak, w_in = f32(node.v_leak), _f64(node.w_in)
     syn_steps = _tau_in_steps(tau_syn, profile, dt)
     a_syn = (1.0 / syn_steps).astype(np.float32)
     w_gain = (w_in / syn_steps).astype(np.float32)

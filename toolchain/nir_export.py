@@ -206,10 +206,13 @@ def export_checkpoint(ckpt_path: str | Path, dt: float = DEFAULT_DT) -> tuple[ni
     if model is None:
         model = build_model(dict(checkpoint.model_config, name=checkpoint.model_name))
         model.load_state_dict(checkpoint.state_dict)
-    config = dict(model_config_defaults(model), **checkpoint.model_config)
     data_config = dict(checkpoint.data_config)
+    # The model was built from model_config; data_config and the builder's defaults fill gaps.
+    config = dict(model_config_defaults(model))
+    config.update({k: data_config[k] for k in ("height", "width") if k in data_config})
+    config.update(checkpoint.model_config)
     timesteps = data_config.get("timesteps")
-    encoding = data_config.get("input_encoding", data_config.get("encoding", "event counts"))
+    encoding = data_config.get("input_encoding", data_config.get("encoding", "counts"))
     metadata = {"model_name": checkpoint.model_name, "input_encoding": str(encoding),
                 "timesteps": int(timesteps) if timesteps is not None else None, "seed": int(checkpoint.seed)}
     try:

@@ -74,7 +74,7 @@ def resolve_source(source: str | Path, dt: float | None = None):
     if path.suffix.lower() == ".nir" or _is_hdf5(path):
         if dt is not None:
             raise ToolchainError("--dt applies to checkpoints; a .nir file states its own dt")
-        graph = load_graph(path)
+        graph = load_graph(path, isolate=True)  # a file from elsewhere must not crash the CLI
         meta = graph_metadata(graph)
         info = {"source": str(path), "model_name": meta.get("model_name"), "data_config": None,
                 "dt": meta.get("dt"), "timesteps": meta.get("timesteps"), "vote_size": meta.get("vote_size"),
@@ -144,7 +144,11 @@ def _json_default(value):
 def run(args: argparse.Namespace) -> int:
     record = export(args.source, args.target, args.out, force=args.force, dt=args.dt)
     print(summary_text(record, record["summary"]), end="")
-    if record.get("target_summary"):
-        print("\ntarget summary: " + json.dumps(record["target_summary"], default=_json_default))
+    target_summary = record.get("target_summary")
+    if isinstance(target_summary, dict) and target_summary:
+        # the scalar headline only; the full summary is in export.json
+        brief = {k: v for k, v in target_summary.items() if isinstance(v, (str, int, float, bool))}
+        print(f"\n{args.target}: " + ", ".join(f"{k}={v}" for k, v in brief.items())
+              + " (full target summary in export.json)")
     print(f"\nwrote {args.out}/ ({', '.join(sorted(set(record['files'])))})")
     return 0
