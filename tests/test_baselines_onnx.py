@@ -23,7 +23,7 @@ def tiny_model(name: str) -> tuple[nn.Module, tuple[int, ...]]:
         if isinstance(module, nn.Conv2d):
             nn.init.uniform_(module.weight, -0.2, 0.8)
         elif isinstance(module, nn.Linear):
-            nn.init.uniform_(module.weight, -0.1, 0.5)
+            nn.init.uniform_(module.weight, -0.2, 1.2)
     timesteps = 4 if name.startswith("snn") else 2
     return model, (timesteps, channels, size, size)
 
@@ -54,9 +54,10 @@ def test_agreement_detects_a_different_model(tmp_path):
     x = np.random.default_rng(1).random((2, *shape)).astype(np.float32)
     session = onnx_session(export_onnx(model, torch.from_numpy(x), tmp_path / "m.onnx"), threads=1)
     with torch.no_grad():
-        model.head[-1].bias += 1.0
+        shift = 0.01 * float(model(torch.from_numpy(x)).abs().max()) + 1.0    # far beyond float32 noise
+        model.head[-1].bias += shift
     agreement = check_agreement(model, session, x)
-    assert not agreement.ok and agreement.max_abs_diff == pytest.approx(1.0, rel=1e-3)
+    assert not agreement.ok and agreement.max_abs_diff == pytest.approx(shift, rel=1e-3)
     assert run_session(session, x).shape == (2,)
 
 

@@ -37,8 +37,9 @@ def _record(target, model, energy_j, latency_s, kind, preset="", layers=2):
         target=target, model=model, samples=10, timesteps=4, preset=preset,
         layers=[LayerCounts(name=f"l{i}", neurons=100, synaptic_ops=1000.0 * (i + 1), macs=0.0,
                             spikes_out=40.0 * (i + 1), energy_j=energy_j / layers) for i in range(layers)],
-        energy=Figure(energy_j, "J", "modelled", "Davies et al. 2018, Table 2",
-                      breakdown={"compute_j": energy_j / 2, "with_memory_j": energy_j}),
+        energy=Figure(energy_j, "J", "modelled", "Davies et al. 2018, Table 2"),
+        extra={"energy_compute_only": {"value": energy_j / 2, "unit": "J", "kind": "modelled",
+                                       "source": "Horowitz 2014"}},
         latency=Figure(latency_s, "s", kind, "test machine"),
         accuracy={"test_in": 0.9, "test_out": 0.8, "test": 0.84}, resources={"cores": 3})
 

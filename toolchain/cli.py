@@ -14,10 +14,13 @@ from toolchain.errors import ToolchainError
 # Only commands that work are listed; each module registers its own subparser.
 COMMAND_MODULES: tuple[str, ...] = (
     "toolchain.commands.data",
+    "toolchain.commands.train",
+    "toolchain.commands.evaluate",
+    "toolchain.commands.export",
+    "toolchain.commands.simulate",
+    "toolchain.commands.baseline",
     "toolchain.commands.report",
     "toolchain.commands.demo",
-    "toolchain.commands.baseline",
-    "toolchain.commands.export",
 )
 
 USER_ERRORS = (DataError, TargetError, ToolchainError, FileNotFoundError, FileExistsError, PermissionError)

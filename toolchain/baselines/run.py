@@ -133,15 +133,14 @@ def measure_model(model, model_name: str, spiking: bool, shape: tuple[int, ...],
                          "max_abs_output": agreement.max_abs_expected, "agreement_tolerance": agreement.tolerance,
                          "agrees": agreement.ok, "agreement_samples": agreement.samples,
                          "path": str(path) if settings.onnx_path else None}
-            ort_timings = []
+            # Interleaved per batch size, so that both runtimes see the same machine load.
+            ort_timings, torch_timings = [], []
             for b, x in timing_inputs.items():
                 step(f"onnxruntime batch {b}")
                 ort_timings.append(time_onnxruntime(session, x, settings.runs, settings.warmup, threads))
+                step(f"torch batch {b}")
+                torch_timings.append(time_torch(model, x, settings.runs, settings.warmup, "cpu"))
             del session
-        torch_timings = []
-        for b, x in timing_inputs.items():
-            step(f"torch batch {b}")
-            torch_timings.append(time_torch(model, x, settings.runs, settings.warmup, "cpu"))
         records.append(_record("cpu-onnxruntime", model_name, ops, energy, ort_timings, {**extra, "onnx": onnx_info}))
         records.append(_record("cpu-torch", model_name, ops, energy, torch_timings, extra))
     else:

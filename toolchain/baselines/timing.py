@@ -116,7 +116,11 @@ def time_cuda(call: Callable[[], object], runs: int, warmup: int) -> np.ndarray:
 
 
 def time_torch(model, inputs: np.ndarray, runs: int, warmup: int, device: str = "cpu") -> Timing:
-    """torch eager, no_grad, eval mode; inputs [N, T, C, H, W] already batched."""
+    """torch eager, no_grad, eval mode; inputs [N, T, C, H, W] already batched.
+
+    On CUDA the input is copied to the GPU once, before timing: the figure is the model's time,
+    not the host-to-device transfer's. The model is moved to `device` (the caller moves it back).
+    """
     import torch
 
     threads = torch.get_num_threads()

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from toolchain.report.collect import Record, RunData, TrainedModel
-from toolchain.report.tables import SPLIT_NAMES, fmt
+from toolchain.report.tables import SPLIT_NAMES, compute_only_j, fmt
 
 SNN_MODELS = ("snn-deployable", "snn", "snn-truenorth")
 
@@ -85,8 +85,8 @@ def answer_q3(run: RunData) -> Answer:
         return Answer(question, "Not answered: the run needs simulated SNN energy and a CNN-DVS baseline.", [])
     reference: Record = min(cnn, key=lambda r: r.record.energy.value)
     ref_e = reference.record.energy
-    ref_mem = ref_e.breakdown.get("with_memory_j", ref_e.value)
-    ref_compute = ref_e.breakdown.get("compute_j", ref_e.value)
+    ref_mem = ref_e.value
+    ref_compute = compute_only_j(reference.record) or ref_e.value
     evidence, cheaper = [], []
     evidence.append(f"CNN-DVS on {reference.record.target}: {fmt(ref_compute * 1e6)} uJ compute only, "
                     f"{fmt(ref_mem * 1e6)} uJ with memory per inference ({ref_e.kind}, {ref_e.source}; "

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from toolchain.report.collect import RunData  # noqa: E402
+from toolchain.report.tables import compute_only_j  # noqa: E402
 
 FOOTNOTE_SIZE = 7
 
@@ -87,7 +88,7 @@ def energy_figure(run: RunData, out: Path) -> str | None:
         return None
     labels = [f"{r.model}\n{r.target}\n{r.preset or ''}" for r in recs]
     total = np.array([r.energy.value for r in recs]) * 1e6
-    compute = np.array([r.energy.breakdown.get("compute_j", np.nan) for r in recs]) * 1e6
+    compute = np.array([c if (c := compute_only_j(r)) is not None else np.nan for r in recs]) * 1e6
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(recs) + 2), 4))
     x = np.arange(len(recs))
     ax.bar(x - 0.2, total, 0.4, label="energy (with memory where modelled)")

@@ -79,6 +79,16 @@ def accuracy_table(run: RunData) -> Table:
     return table
 
 
+def compute_only_j(rec) -> float | None:
+    """The compute-only share of a record's modelled energy (CPU/GPU baselines), if it has one."""
+    if rec.energy is None:
+        return None
+    if "compute_j" in rec.energy.breakdown:
+        return float(rec.energy.breakdown["compute_j"])
+    figure = rec.extra.get("energy_compute_only") if isinstance(rec.extra, dict) else None
+    return float(figure["value"]) if isinstance(figure, dict) and "value" in figure else None
+
+
 def _records(run: RunData) -> list[Record]:
     return [*run.simulated, *run.baselines]
 
@@ -107,9 +117,8 @@ def energy_table(run: RunData) -> Table:
     for r in _records(run):
         rec = r.record
         e, lat = rec.energy, rec.latency
-        breakdown = e.breakdown if e else {}
-        compute = breakdown.get("compute_j")
-        memory = breakdown.get("with_memory_j")
+        compute = compute_only_j(rec)
+        memory = e.value if e is not None and compute is not None else None
         _add(table, [rec.target, rec.model, rec.preset or "-",
                      e.value * 1e6 if e else None, e.kind if e else None,
                      compute * 1e6 if compute is not None else None,
