@@ -23,14 +23,14 @@ demo: $(STAMP)
 	$(VENV)/bin/snn-deploy demo --out runs/demo --force
 
 test: $(STAMP) lava-env
-	$(PY) -m pytest -n 2 -q tests
+	SNN_DEPLOY_LAVA_VENV='$(LAVA_VENV)' $(PY) -m pytest -n 2 -q tests
 
 # Lava reference venv for the Loihi conformance tests (lava-nc/lava-dl need Python 3.10, numpy<2,
 # torch 2.3: about 3 GB of wheels). It lives outside the checkout, keyed by the pins, so every
 # clone and CI run reuses it. LAVA_PYTHON=/path/to/python3.10 overrides the search (PATH, pyenv).
 LAVA_PINS   := lava-0.10.0-dl-0.6.0
 LAVA_VENV   ?= $(or $(SNN_DEPLOY_LAVA_VENV),$(or $(XDG_CACHE_HOME),$(HOME)/.cache)/snn-deploy/$(LAVA_PINS))
-LAVA_PYTHON ?= $(shell command -v python3.10 2>/dev/null || ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10.*/bin/python3.10 2>/dev/null | tail -n 1)
+LAVA_PYTHON ?= $(shell for p in $$(command -v python3.10) $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10.*/bin/python3.10 /usr/bin/python3.10 /usr/local/bin/python3.10; do "$$p" -c 'import sys; assert sys.version_info[:2] == (3, 10)' 2>/dev/null && { echo "$$p"; break; }; done)
 
 lava-env:
 	@if [ -f "$(LAVA_VENV)/.complete" ]; then echo "Lava venv ready: $(LAVA_VENV)"; \

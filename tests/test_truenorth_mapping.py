@@ -95,8 +95,8 @@ def test_mapped_cores_give_the_integer_graphs_spikes(spec, chip, data_seed):
     stats = net.summary()
     assert stats["neurons_hardware"] == stats["neurons_logical"] + stats["neuron_copies"]
     # every core within the chip's limits
-    assert np.bincount(net.neuron_core).max() <= chip.neurons_per_core
-    assert np.bincount(net.axon_core).max() <= chip.axons_per_core
+    assert np.bincount(net.neuron_core, minlength=1).max() <= chip.neurons_per_core
+    assert np.bincount(net.axon_core, minlength=1).max() <= chip.axons_per_core
     assert net.crossbar.shape == (net.axon_core.size, net.neuron_core.size)
     cb = net.crossbar.tocoo()
     assert np.array_equal(net.axon_core[cb.row], net.neuron_core[cb.col])     # no synapse across cores
@@ -106,7 +106,7 @@ def test_mapped_cores_give_the_integer_graphs_spikes(spec, chip, data_seed):
 
 
 def test_small_chip_splits_layers_and_copies_neurons():
-    graph = random_graph(5, in_shape=(2, 6, 6), convs=((4, 3, 1, 1, 2), (4, 3, 2, 1, 1)), dense=(6,))
+    graph = random_graph(5, in_shape=(2, 6, 6), convs=((4, 3, 1, 1, 2), (4, 3, 2, 1, 2)), dense=())
     ig = quantize_graph(graph)
     net = map_network(ig, SMALL_CHIP)
     per_layer = {s["layer"]: s for s in net.layer_stats}
@@ -124,7 +124,7 @@ def test_fan_in_over_limit_names_layer_fan_in_and_limit():
 
 
 def test_network_too_big_for_the_chips_given():
-    graph = random_graph(2, in_shape=(2, 8, 8), convs=((6, 3, 1, 1, 1),), dense=(4,))
+    graph = random_graph(2, in_shape=(2, 8, 8), convs=((6, 3, 1, 1, 2),), dense=())
     tiny = TrueNorthChip(axons_per_core=40, neurons_per_core=24, cores_per_chip=4, mesh_x=2, mesh_y=2)
     with pytest.raises(TargetError, match=r"needs \d+ cores .* but 1 chip\(s\) give 4"):
         map_network(quantize_graph(graph), tiny, chips=1)
@@ -155,3 +155,57 @@ def test_non_ternary_weights_are_ternarised_and_reported():
     q = {layer.name: layer.quant for layer in ig.layers}
     assert q["fc0"]["exact_ternary_channels"] < q["fc0"]["channels"]
     assert q["conv0"]["exact_ternary_channels"] == q["conv0"]["channels"]
+
+
+def test_fan_out_beyond_one_core_of_copies_is_refused():
+    import nir
+    rng = np.random.default_rng(0)
+    nodes = {"input": nir.Input(input_type=np.array([2])),
+             "fc0": nir.Affine(weight=np.ones((2, 2), np.float32), bias=np.zeros(2, np.float32)),
+             "if0": nir.IF(r=np.ones(2, np.float32), v_threshold=np.ones(2, np.float32), v_reset=np.zeros(2, np.float32)),
+             "fc1": nir.Affine(weight=rng.choice([-1.0, 1.0], (400, 2)).astype(np.float32), bias=np.zeros(400, np.float32)),
+             "if1": nir.IF(r=np.ones(400, np.float32), v_threshold=np.ones(400, np.float32),
+                           v_reset=np.zeros(400, np.float32)),
+             "output": nir.Output(output_type=np.array([400]))}
+    edges = [("input", "fc0"), ("fc0", "if0"), ("if0", "fc1"), ("fc1", "if1"), ("if1", "output")]
+    graph = nir.NIRGraph(nodes=nodes, edges=edges, metadata={"dt": 1.0}, type_check=False)
+    with pytest.raises(TargetError, match=r"layer 'fc0': a neuron feeds \d+ cores of layer 'fc1' and needs \d+ copies"):
+        map_network(quantize_graph(graph), SMALL_CHIP)
+    net = map_network(quantize_graph(graph))            # the real chip: 2 cores, 4 copies each
+    assert net.summary()["neuron_copies"] == 2 * 2 * 2 - 2
+
+
+@pytest.mark.parametrize("delays", [(3, 1, 1), (15, 7, 2)])
+def test_axonal_delays_shift_layers_but_keep_spikes(delays):
+    graph = random_graph(7)                      # four layers
+    ig = quantize_graph(graph)
+    net = map_network(ig)
+    for li, d in enumerate(delays):
+        net.dest_delay[(net.neuron_layer == li) & (net.dest_axon >= 0)] = d
+    x = np.random.default_rng(3).random((2, 5, 72)) < 0.4
+    run = simulate_cores(net, x)
+    assert run.ticks == 5 + sum(delays)
+    for a, b in zip(simulate_int_graph(ig, x), run.layer_spikes):
+        assert np.array_equal(a, b)
+    net.dest_delay[np.flatnonzero(net.neuron_layer == 0)[:1]] = 2
+    with pytest.raises(TargetError, match="mixes axonal delays"):
+        simulate_cores(net, x)
+
+
+def test_partial_sums_map_a_wide_layer_only_when_asked():
+    from hw_targets.truenorth.partial_sums import split_wide_layers
+    graph = random_graph(12, in_shape=(4, 6, 6), convs=((4, 3, 1, 1, 1),), dense=(3,), bias=True)
+    ig = quantize_graph(graph)
+    with pytest.raises(TargetError, match="fan-in"):
+        map_network(ig, SMALL_CHIP)
+    wide, split = split_wide_layers(ig, SMALL_CHIP)
+    assert split == ["conv0", "fc0"] and len(wide.layers) == 4
+    net = map_network(wide, TrueNorthChip(axons_per_core=40, neurons_per_core=24, cores_per_chip=1024,
+                                          mesh_x=32, mesh_y=32))
+    x = np.random.default_rng(0).random((4, 6, 144)) < 0.1
+    exact = simulate_int_graph(ig, x)
+    approx = simulate_cores(net, x)
+    assert np.array_equal(simulate_int_graph(wide, x)[1], approx.layer_spikes[1])   # mapping stays exact
+    # sparse input: most chunks change by at most one unit per tick, so the approximation is close
+    agree = np.mean(approx.layer_spikes[1] == exact[0])
+    assert agree > 0.9, agree

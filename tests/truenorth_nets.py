@@ -29,8 +29,6 @@ def random_graph(seed: int, in_shape=(2, 6, 6), convs=((4, 3, 1, 1, 1), (6, 3, 2
         b = (rng.integers(-2, 3, size=cout) * alpha if bias else np.zeros(cout)).astype(np.float32)
         conv = nir.Conv2d(input_shape=np.array(shape[1:]), weight=w.astype(np.float32), stride=np.array([stride] * 2),
                           padding=np.array([pad] * 2), dilation=np.array([1, 1]), groups=groups, bias=b)
-        # nir.Conv2d derives its input type from weight.shape[1] (= Cin / groups); state the real one.
-        conv.input_type = {"input": np.array(shape)}
         oh = (shape[1] + 2 * pad - k) // stride + 1
         ow = (shape[2] + 2 * pad - k) // stride + 1
         shape = (cout, oh, ow)

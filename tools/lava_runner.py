@@ -6,13 +6,14 @@ It imports nothing from snn-deploy. Two modes, both with Loihi2SimCfg(select_tag
       SPEC holds `input` int [N, T, n_in] spikes and, per layer i, `w{i}` int [out, in],
       `p{i}` int [weight_exp, num_weight_bits, du, dv, vth, bias_exp] and `b{i}` int [out] bias
       mantissas: a chain of Lava Dense -> LIF processes.
-  python lava_runner.py netx NET.net INPUT.npz OUT.npz [--no-state]
+  python lava_runner.py netx NET.net INPUT.npz OUT.npz [--no-state] [--last-only]
       INPUT holds `input` [N, T, C, H, W] or [N, T, n] spikes; the network is lava-dl's
       netx.hdf5.Network. Input is zero-padded by `steps` - T (npz key `steps`, default T + layers).
 
 OUT holds per layer i `s{i}`, `u{i}`, `v{i}`: int [N, steps, n] with neurons flattened in
-[C, H, W] order (Lava's (x, y, f) transposed), and `seconds` [N]: wall time of each run
-(build + compile + run; Lava runs one sample at a time).
+[C, H, W] order (Lava's (x, y, f) transposed), `seconds` [N]: wall time of each run
+(build + compile + run; Lava runs one sample at a time) and `run_seconds` [N, 2]: (first step
+including compilation, the remaining steps) of each run.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import sys
 import time
 
 import numpy as np
+
+RUN_SECONDS: list[tuple[float, float]] = []     # per run: (build + compile + first step, remaining steps)
 
 
 def _flat_chw(data: np.ndarray) -> np.ndarray:
@@ -40,7 +43,13 @@ def _run(top, sources, probes, steps):
         mon = Monitor()
         mon.probe(var, steps)
         monitors.append((mon, var))
-    top.run(condition=RunSteps(num_steps=steps), run_cfg=Loihi2SimCfg(select_tag="fixed_pt"))
+    # the first step compiles and starts the runtime; the rest is Lava's steady-state simulation speed
+    start = time.perf_counter()
+    top.run(condition=RunSteps(num_steps=1), run_cfg=Loihi2SimCfg(select_tag="fixed_pt"))
+    first = time.perf_counter()
+    if steps > 1:
+        top.run(condition=RunSteps(num_steps=steps - 1), run_cfg=Loihi2SimCfg(select_tag="fixed_pt"))
+    RUN_SECONDS.append((first - start, time.perf_counter() - first))
     results = []
     for mon, var in monitors:
         data = mon.get_data()[var.process.name][var.name]
@@ -81,10 +90,10 @@ def run_chain(spec_path: str, out_path: str) -> None:
         for i in range(n_layers):
             for j, key in enumerate("suv"):
                 out.setdefault(f"{key}{i}", []).append(results[3 * i + j])
-    np.savez_compressed(out_path, seconds=np.asarray(seconds), **{k: np.stack(v) for k, v in out.items()})
+    np.savez_compressed(out_path, seconds=np.asarray(seconds), run_seconds=np.asarray(RUN_SECONDS), **{k: np.stack(v) for k, v in out.items()})
 
 
-def run_netx(net_path: str, input_path: str, out_path: str, with_state: bool) -> None:
+def run_netx(net_path: str, input_path: str, out_path: str, with_state: bool, last_only: bool = False) -> None:
     from lava.lib.dl import netx
     from lava.proc.io.source import RingBuffer
 
@@ -104,18 +113,20 @@ def run_netx(net_path: str, input_path: str, out_path: str, with_state: bool) ->
         src = RingBuffer(data=data)
         src.s_out.connect(net.inp)
         probes = []
-        for layer in net.layers:
+        layers = net.layers[-1:] if last_only else net.layers
+        for layer in layers:
             probes.append(layer.neuron.s_out)
             if with_state:
                 probes += [layer.neuron.u, layer.neuron.v]
         results = _run(net, [src], probes, steps)
         seconds.append(time.perf_counter() - start)
         per = 3 if with_state else 1
-        for i in range(len(net.layers)):
+        offset = len(net.layers) - len(layers)
+        for i in range(len(layers)):
             keys = "suv" if with_state else "s"
             for j, key in enumerate(keys):
-                out.setdefault(f"{key}{i}", []).append(_flat_chw(results[per * i + j]))
-    np.savez_compressed(out_path, seconds=np.asarray(seconds), **{k: np.stack(v) for k, v in out.items()})
+                out.setdefault(f"{key}{i + offset}", []).append(_flat_chw(results[per * i + j]))
+    np.savez_compressed(out_path, seconds=np.asarray(seconds), run_seconds=np.asarray(RUN_SECONDS), **{k: np.stack(v) for k, v in out.items()})
 
 
 def main(argv: list[str]) -> int:
@@ -123,7 +134,7 @@ def main(argv: list[str]) -> int:
         run_chain(argv[1], argv[2])
         return 0
     if len(argv) >= 4 and argv[0] == "netx":
-        run_netx(argv[1], argv[2], argv[3], with_state="--no-state" not in argv)
+        run_netx(argv[1], argv[2], argv[3], with_state="--no-state" not in argv, last_only="--last-only" in argv)
         return 0
     print(__doc__, file=sys.stderr)
     return 2

@@ -68,7 +68,7 @@ def run_chain(net: QNetwork, inputs: np.ndarray, num_weight_bits: list[int], ste
 
 
 def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None, state: bool = True,
-             timeout: float = 600) -> dict[str, np.ndarray]:
+             timeout: float = 600, last_only: bool = False) -> dict[str, np.ndarray]:
     """lava-dl netx.hdf5.Network of `net_path` on inputs [N, T, ...]; s{i} (and u{i}, v{i}) [N, steps, n]."""
     with tempfile.TemporaryDirectory(prefix="snn-lava-") as tmp:
         spec = {"input": np.asarray(inputs, np.int64)}
@@ -76,6 +76,59 @@ def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None,
             spec["steps"] = np.int64(steps)
         np.savez(Path(tmp) / "in.npz", **spec)
         args = ["netx", str(Path(net_path).resolve()), str(Path(tmp) / "in.npz"), str(Path(tmp) / "out.npz")]
-        _call(args + ([] if state else ["--no-state"]), timeout)
+        _call(args + ([] if state else ["--no-state"]) + (["--last-only"] if last_only else []), timeout)
         with np.load(Path(tmp) / "out.npz") as data:
             return {k: data[k] for k in data.files}
+
+
+def find_python310() -> str | None:
+    """A Python 3.10 interpreter (LAVA_PYTHON, PATH, pyenv), as `make lava-env` looks for one."""
+    import glob
+    import shutil
+
+    candidates = [os.environ.get("LAVA_PYTHON"), shutil.which("python3.10")]
+    root = os.environ.get("PYENV_ROOT") or str(Path.home() / ".pyenv")
+    candidates += sorted(glob.glob(f"{root}/versions/3.10.*/bin/python3.10"))
+    candidates += ["/usr/bin/python3.10", "/usr/local/bin/python3.10"]
+    for cand in candidates:
+        if not cand or not Path(cand).is_file():
+            continue
+        try:
+            ok = subprocess.run([cand, "-c", "import sys; assert sys.version_info[:2] == (3, 10)"],
+                                capture_output=True, timeout=30).returncode == 0
+        except (OSError, subprocess.TimeoutExpired):
+            ok = False
+        if ok:
+            return cand
+    return None
+
+
+def compare_export(export_dir: str | Path, inputs: np.ndarray, timeout: float = 3600) -> dict:
+    """Run an export directory (or .net file) on Lava and on our simulator; compare s, u, v per layer.
+
+    inputs: binary spikes [N, T, ...]. Returns {"samples", "layers": [{name, spikes, u, v: bool}],
+    "identical": bool, "lava_seconds_per_sample"}.
+    """
+    from hw_targets.loihi.run import load_export
+    from hw_targets.loihi.simulator import latency_steps, simulate
+
+    net, _ = load_export(Path(export_dir))
+    path = Path(export_dir)
+    net_file = path if path.is_file() else path / "network.net"
+    inputs = np.asarray(inputs)
+    steps = inputs.shape[1] + latency_steps(net)
+    ref = run_netx(net_file, inputs, steps=steps, state=True, timeout=timeout)
+    _, traces = simulate(net, inputs.swapaxes(0, 1), record=True)
+    layers = []
+    for k, (layer, trace) in enumerate(zip(net.layers, traces)):
+        layers.append({"name": layer.name,
+                       "u": bool(np.array_equal(trace.u.swapaxes(0, 1), ref[f"u{k}"])),
+                       "v": bool(np.array_equal(trace.v.swapaxes(0, 1), ref[f"v{k}"])),
+                       "lava_spikes": int(ref[f"s{k}"].sum())})
+    outputs = []
+    simulate(net, inputs.swapaxes(0, 1), observe=lambda k, act: outputs.append(act.spikes_out.swapaxes(0, 1)))
+    for k, ours in enumerate(outputs):
+        layers[k]["spikes"] = bool(np.array_equal(ours, ref[f"s{k}"].astype(bool)))
+    identical = all(entry["spikes"] and entry["u"] and entry["v"] for entry in layers)
+    return {"samples": int(inputs.shape[0]), "layers": layers, "identical": identical,
+            "lava_seconds_per_sample": float(np.mean(ref["seconds"]))}

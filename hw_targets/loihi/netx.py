@@ -12,7 +12,10 @@ Reading applies what netx and Lava do to the numbers, so that our simulator of a
 Lava's run of it: dense weights go through netx's `optimize_weight_bits` and Lava Dense's
 clip/truncate; conv weights are used as stored (Lava's Conv has no exponent and no clip) and
 its accumulated input wraps at 24 bits; an `input` layer with a neuron is a CUBA layer fed by the
-input spikes directly (a_in = spike, no synapse, so no delay).
+input spikes directly (a_in = spike, no synapse, so no delay), as netx's Input block wires it
+(lava-nc 0.10 itself cannot compile that block: "No subcompiler exists for ... PyInputModel", so
+this case follows netx's source and is not checked against Lava). One quirk is kept on purpose: for an all-negative dense layer netx may scale a weight to -256, which
+Lava's inhibitory clip turns into -255 before truncation; the reader reproduces that.
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@ Per timestep and layer, as Lava's PyLifModelBitAcc / PyDenseModelBitAcc / PyConv
 4. spike where v > vth << 6, then v = 0 there (u is kept).
 Because synapses are linear and the graph feeds forward, each layer's synaptic input for all
 timesteps is one batched matrix product over [T * N] rows (float32 BLAS while every partial sum is
-an integer below 2^24, so exact; float64 otherwise), then the neuron loop runs over timesteps.
+an integer below 2^24, so exact; float64 otherwise), then the neuron loop runs over timesteps
+in int32 when no value can leave int32 (int64 with Lava's int32 overflow emulated otherwise).
 
 Array layouts: inputs are spikes [T, N, C, H, W] or [T, N, features]; outputs [T, N, n_out].
 A network of L layers is run for T + L steps on input padded with L zero steps (`run_steps`), so that
@@ -38,43 +39,74 @@ def _int32(x: np.ndarray) -> np.ndarray:
 
 
 def _decay(x: np.ndarray, factor: int) -> np.ndarray:
-    """sign(x f) (|x f| >> 12), as Lava computes it in int64."""
-    prod = x * factor
-    return np.where(prod < 0, -((-prod) >> 12), prod >> 12)
+    """sign(x f) (|x f| >> 12) as Lava computes it in int64; the result has x's dtype.
+
+    A power-of-two factor 2^k is a shift by 12 - k of the magnitude (rounding toward 0), done in
+    x's own dtype; other factors go through int64 so that x f cannot overflow.
+    """
+    if factor == 0:
+        return np.zeros_like(x)
+    if factor == DECAY_UNITY:
+        return x.copy()
+    if factor & (factor - 1) == 0:
+        shift = 12 - (factor.bit_length() - 1)
+        out = x >> (x.dtype.itemsize * 8 - 1)           # -1 where negative, 0 elsewhere
+        out &= (1 << shift) - 1
+        out += x
+        out >>= shift
+        return out
+    prod = x.astype(np.int64) * factor
+    prod += (prod >> 63) & (DECAY_UNITY - 1)        # negative values: add 4095 so >> 12 rounds toward 0
+    prod >>= 12
+    return prod.astype(x.dtype, copy=False)
 
 
-def _exact_dtype(weight: np.ndarray) -> type:
-    w = np.abs(weight.reshape(weight.shape[0], -1))
-    return np.float32 if float(w.sum(axis=1).max(initial=0)) < FLOAT32_EXACT else np.float64
+def _abs_bound(layer: QLayer) -> int:
+    """Largest sum of |weights| into one neuron: bounds |accumulated input| before the exponent."""
+    if layer.kind == "identity":
+        return 1
+    w = np.abs(np.asarray(layer.weight, np.int64).reshape(layer.weight.shape[0], -1))
+    return int(w.sum(axis=1).max(initial=0))
+
+
+def activation_dtype(layer: QLayer) -> type:
+    """int32 when no activation can leave int32 (half the memory traffic of int64), else int64."""
+    return np.int32 if _abs_bound(layer) << max(layer.weight_exp, 0) < 2 ** 31 else np.int64
 
 
 def _im2col(x: np.ndarray, layer: QLayer) -> np.ndarray:
-    """[B, C, H, W] -> [B, Ho, Wo, C, kh, kw] view-copy of the receptive fields."""
+    """Padded [B, C, H + 2ph, W + 2pw] -> contiguous [B, C * kh * kw, Ho * Wo] receptive fields."""
     kh, kw = layer.weight.shape[2:]
-    (sh, sw), (ph, pw), (dh, dw) = layer.stride, layer.padding, layer.dilation
-    if ph or pw:
-        x = np.pad(x, ((0, 0), (0, 0), (ph, ph), (pw, pw)))
+    (sh, sw), (dh, dw) = layer.stride, layer.dilation
     ho, wo = layer.output_shape[1:]
     b, c = x.shape[:2]
     s = x.strides
-    return np.lib.stride_tricks.as_strided(
-        x, shape=(b, ho, wo, c, kh, kw),
-        strides=(s[0], s[2] * sh, s[3] * sw, s[1], s[2] * dh, s[3] * dw), writeable=False)
+    view = np.lib.stride_tricks.as_strided(
+        x, shape=(b, c, kh, kw, ho, wo),
+        strides=(s[0], s[1], s[2] * dh, s[3] * dw, s[2] * sh, s[3] * sw), writeable=False)
+    return np.ascontiguousarray(view).reshape(b, c * kh * kw, ho * wo)
 
 
-def synaptic_input(layer: QLayer, spikes: np.ndarray) -> np.ndarray:
-    """Activation a layer's synapses compute from input spikes [R, n_in] -> int64 [R, n_out]."""
+def synaptic_input(layer: QLayer, spikes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Activation a layer's synapses compute from input spikes bool [R, n_in] -> int [R, n_out].
+
+    Written into `out` (zeros, dtype `activation_dtype(layer)`) when given. Products run in float32
+    BLAS when every partial sum is an integer below 2^24 (exact), else in float64.
+    """
     rows = spikes.shape[0]
-    out = np.zeros((rows, layer.n_out), np.int64)
+    if out is None:
+        out = np.zeros((rows, layer.n_out), activation_dtype(layer))
     if layer.kind == "identity":                  # netx input neuron: a_in is the spike itself
-        return spikes.astype(np.int64)
+        out[:] = spikes
+        return out
     active = np.flatnonzero(spikes.any(axis=1))
     if active.size == 0:
         return out
-    dtype = _exact_dtype(layer.weight)
+    bound = _abs_bound(layer)
+    dtype = np.float32 if bound < FLOAT32_EXACT else np.float64
     if layer.kind == "dense":
         w = layer.weight.astype(dtype)
-        acc = np.rint(spikes[active].astype(dtype) @ w.T).astype(np.int64)
+        acc = (spikes[active].astype(dtype) @ w.T).astype(np.int64)     # exact integers: no rounding needed
         e = layer.weight_exp
         out[active] = (acc << e) if e > 0 else (acc >> -e)
         return out
@@ -82,22 +114,26 @@ def synaptic_input(layer: QLayer, spikes: np.ndarray) -> np.ndarray:
     cout = layer.output_shape[0]
     g = layer.groups
     kh, kw = layer.weight.shape[2:]
+    ph, pw = layer.padding
     per_row = layer.n_out // cout * cin * kh * kw
     chunk = max(1, ROW_CHUNK_VALUES // max(per_row, 1))
-    wmat = layer.weight.astype(dtype).reshape(g, cout // g, -1)            # [g, Cout/g, Cin/g*kh*kw]
+    cg, og = cin // g, cout // g
+    wmat = layer.weight.astype(dtype).reshape(g, og, -1)                   # [g, Cout/g, Cin/g*kh*kw]
+    wraps = bound >= UV_MAX                                                # Lava conv: 24-bit signed clamp
     for start in range(0, active.size, chunk):
         idx = active[start:start + chunk]
-        x = spikes[idx].reshape(-1, cin, h, w_).astype(dtype)
-        cols = _im2col(x, layer)                                            # [b, Ho, Wo, Cin, kh, kw]
-        b, ho, wo = cols.shape[:3]
-        res = np.empty((b, cout, ho, wo), dtype)
-        cg = cin // g
+        b = idx.size
+        x = np.zeros((b, cin, h + 2 * ph, w_ + 2 * pw), dtype)             # zero padding, filled in one pass
+        x[:, :, ph:ph + h, pw:pw + w_] = spikes[idx].reshape(b, cin, h, w_)
+        res = np.empty((b, cout, layer.n_out // cout), dtype)
         for gi in range(g):
-            part = np.ascontiguousarray(cols[:, :, :, gi * cg:(gi + 1) * cg]).reshape(b * ho * wo, -1)
-            res[:, gi * (cout // g):(gi + 1) * (cout // g)] = (
-                (part @ wmat[gi].T).reshape(b, ho, wo, -1).transpose(0, 3, 1, 2))
-        acc = np.rint(res).astype(np.int64).reshape(b, -1)
-        out[idx] = ((acc + UV_MAX) % (2 * UV_MAX)) - UV_MAX                  # Lava conv: 24-bit signed clamp
+            cols = _im2col(x[:, gi * cg:(gi + 1) * cg], layer)              # [b, K, Ho*Wo]
+            np.matmul(wmat[gi], cols, out=res[:, gi * og:(gi + 1) * og])     # [b, Cout/g, Ho*Wo]
+        if wraps:
+            acc = res.astype(np.int64).reshape(b, -1)
+            out[idx] = ((acc + UV_MAX) % (2 * UV_MAX)) - UV_MAX
+        else:
+            out[idx] = res.reshape(b, -1)
     return out
 
 
@@ -119,33 +155,58 @@ class LayerActivity:
     trace: NeuronTrace | None = None
 
 
-def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, NeuronTrace | None]:
-    """Run the CUBA neuron over a_in int64 [T, N, n]; returns (spikes, active, trace)."""
+def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_active: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None, NeuronTrace | None]:
+    """Run the CUBA neuron over a_in int64 [T, N, n]; returns (spikes, active or None, trace)."""
     steps, n, width = a_in.shape
-    u = np.zeros((n, width), np.int64)
-    v = np.zeros((n, width), np.int64)
-    bias = layer.effective_bias()[None, :]
+    a_max = max(int(a_in.max(initial=0)), -int(a_in.min(initial=0)))
+    int32_safe = a_max < 2 ** 24                      # a_in << 6 and the sum stay inside int32
+    # int32 state when nothing can overflow it (half the memory traffic); int64 with Lava's
+    # int32 overflow emulated otherwise. Values are identical either way.
+    dtype = np.int32 if int32_safe else np.int64
+    if a_in.dtype != dtype:
+        a_in = a_in.astype(dtype)
+    u = np.zeros((n, width), dtype)
+    v = np.zeros((n, width), dtype)
+    bias = layer.effective_bias()[None, :].astype(dtype)
     has_bias = bool(np.any(bias))
     fu = DECAY_UNITY - (layer.du + 1)
     fv = DECAY_UNITY - layer.dv
     vth = int(layer.vth) << 6
+    if vth > UV_MAX - 64:
+        raise ValueError(f"layer {layer.name!r}: vth {layer.vth} exceeds the 17-bit threshold mantissa")
+    # u = a_in << 6 when du = 4095: it can only wrap if some |a_in| << 6 reaches 2^23
+    may_wrap = bool(fu) or (a_max << 6) >= UV_MAX
     spikes = np.zeros((steps, n, width), bool)
-    active = np.zeros((steps, n, width), bool)
-    trace = NeuronTrace(np.zeros_like(a_in), np.zeros_like(a_in)) if record else None
+    active = np.zeros((steps, n, width), bool) if count_active and not has_bias else None
+    trace = NeuronTrace(np.zeros(a_in.shape, np.int64), np.zeros(a_in.shape, np.int64)) if record else None
     for t in range(steps):
         a = a_in[t]
-        act = (a != 0) | (u != 0) | (v != 0)
-        active[t] = act | has_bias
-        x = _int32(_decay(u, fu) + _int32(a << 6))
-        u = np.where(x > UV_MAX, x - 2 * UV_MAX, np.where(x <= -UV_MAX, x + 2 * UV_MAX, x))
-        v = np.clip(_decay(v, fv) + u + bias, -UV_MAX + 1, UV_MAX - 1)
+        if active is not None:
+            active[t] = (a != 0) | (u != 0) | (v != 0)
+        x = a << 6
+        if not int32_safe:                            # Lava adds in int32: emulate its overflow
+            x = _int32(_int32(x) + _decay(u, fu))
+        elif fu:
+            x += _decay(u, fu)
+        if may_wrap and x.size and (x.max() > UV_MAX or x.min() <= -UV_MAX):
+            x = np.where(x > UV_MAX, x - 2 * UV_MAX, np.where(x <= -UV_MAX, x + 2 * UV_MAX, x))
+        u = x
+        v = _decay(v, fv)
+        v += u
+        if has_bias:
+            v += bias
+        # Lava clips v to +-(2^23 - 1) before the threshold test. The upper clip cannot change a result:
+        # any v above it exceeds vth << 6 <= 2^23 - 64, spikes and is reset to 0. So only the lower one.
+        np.maximum(v, -UV_MAX + 1, out=v)
         s = v > vth
         spikes[t] = s
-        v = np.where(s, 0, v)
+        np.copyto(v, 0, where=s)
         if record:
             trace.u[t] = u
             trace.v[t] = v
+    if count_active and has_bias:
+        active = np.ones((steps, n, width), bool)      # a bias makes every compartment update each step
     return spikes, active, trace
 
 
@@ -178,13 +239,12 @@ def simulate(net: QNetwork, spikes: np.ndarray, record: bool = False,
     for k, layer in enumerate(net.layers):
         if flat.shape[2] != layer.n_in:
             raise ValueError(f"layer {layer.name!r} expects {layer.n_in} inputs, got {flat.shape[2]}")
-        syn = synaptic_input(layer, flat.reshape(total * n, -1)).reshape(total, n, -1)
-        if delay(layer):
-            a_in = np.zeros_like(syn)
-            a_in[1:] = syn[:-1]                                             # one step of synaptic delay
+        a_in = np.zeros((total, n, layer.n_out), activation_dtype(layer))
+        if delay(layer):                    # one step of synaptic delay: step t's spikes reach the neuron at t + 1
+            synaptic_input(layer, flat[:-1].reshape((total - 1) * n, -1), out=a_in[1:].reshape((total - 1) * n, -1))
         else:
-            a_in = syn
-        out, active, trace = neuron_steps(layer, a_in, record)
+            synaptic_input(layer, flat.reshape(total * n, -1), out=a_in.reshape(total * n, -1))
+        out, active, trace = neuron_steps(layer, a_in, record, count_active=observe is not None)
         if observe is not None:
             observe(k, LayerActivity(flat, active, out, trace))
         if record:

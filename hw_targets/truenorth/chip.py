@@ -112,18 +112,35 @@ PRESETS: dict[str, EnergyPreset] = {
         energy_per_synaptic_event_j=_MARGINAL_E,      # ~2.30 pJ, fitted above
         static_power_w=_MARGINAL_STATIC,              # ~64.4 mW per chip, fitted above
         energy_per_hop_j=HOP_ENERGY_J,
-        source="line fitted to Merolla et al. 2014's 0.8 V sweep (68/71/94 mW at 11.6/20.1/95.9 Hz, "
-               "2^20 neurons x 128 synapses): ~2.3 pJ/event + 64.4 mW static per chip; hops 72 fJ/bit x "
-               "32 bit (Akopyan et al. 2015)",
+        source=f"least-squares line through Merolla et al. 2014's 0.8 V sweep (68/71/94 mW at 11.6/20.1/95.9 Hz, "
+               f"2^20 neurons x 128 synapses): {_MARGINAL_E * 1e12:.2f} pJ/event + {_MARGINAL_STATIC * 1e3:.1f} mW "
+               f"static per chip; hops 72 fJ/bit x 32 bit (Akopyan et al. 2015)",
         extra={"fit_points_hz": list(SWEEP_RATES_HZ), "fit_points_w": list(SWEEP_POWER_W)},
     ),
 }
 
 
-def get_preset(name: str) -> EnergyPreset:
-    if name not in PRESETS:
-        raise TargetError(f"unknown TrueNorth energy preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return PRESETS[name]
+DEFAULT_PRESET = "merolla2014"
+
+
+def get_preset(name: str | None) -> EnergyPreset:
+    """A preset by name ("default" / None: merolla2014), or a JSON file with EnergyPreset's fields."""
+    if name in (None, "", "default"):
+        name = DEFAULT_PRESET
+    if name in PRESETS:
+        return PRESETS[name]
+    if str(name).endswith(".json"):
+        import json
+        from pathlib import Path
+        path = Path(name)
+        try:
+            fields = json.loads(path.read_text())
+            return EnergyPreset(**fields)
+        except (OSError, ValueError, TypeError) as exc:
+            raise TargetError(f"{path}: not a TrueNorth energy preset ({type(exc).__name__}: {exc}); "
+                              f"fields: {', '.join(EnergyPreset.__dataclass_fields__)}") from None
+    raise TargetError(f"unknown TrueNorth energy preset {name!r}; choose one of {', '.join(PRESETS)} "
+                      f"or a JSON file")
 
 
 DEFAULT_CHIP = TrueNorthChip()

@@ -1,4 +1,4 @@
-"""The core configuration file `truenorth_cores.json` (schema snn-deploy/truenorth-cores/v1).
+"""The core configuration file `truenorth_cores.json.gz` (gzip-ed JSON, schema snn-deploy/truenorth-cores/v1).
 
 Flat arrays over used axons [A] and hardware neurons [M] (the same fields as
 `mapping.CoreNetwork`, documented in docs/truenorth.md); the crossbar is stored in CSR form
@@ -8,6 +8,7 @@ Flat arrays over used axons [A] and hardware neurons [M] (the same fields as
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import os
 import tempfile
@@ -69,12 +70,17 @@ def network_from_dict(data: dict, source: str = "core configuration") -> CoreNet
 
 
 def write_json_atomic(path: Path, data: object) -> Path:
+    """Compact JSON to `path` via a temp file and rename; gzip-ed when the name ends in .gz."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(data, handle, separators=(",", ":"))
+        text = json.dumps(data, separators=(",", ":")).encode()
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(gzip.compress(text, compresslevel=6, mtime=0) if path.suffix == ".gz" else text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)           # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -87,7 +93,8 @@ def read_network(path: Path) -> tuple[CoreNetwork, dict]:
     if not path.is_file():
         raise TargetError(f"{path}: no TrueNorth core configuration (run `snn-deploy export --target truenorth`)")
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        raw = path.read_bytes()
+        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
+    except (OSError, EOFError, json.JSONDecodeError) as exc:
         raise TargetError(f"{path}: cannot read core configuration ({exc})") from None
     return network_from_dict(data, str(path)), dict(data.get("info", {}))

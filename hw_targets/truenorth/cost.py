@@ -4,8 +4,8 @@ Energy per inference (all modelled, from the preset's constants, see chip.py):
     synaptic  = e_syn * synaptic events          (crossbar synapses reached by spikes, incl. bias axons)
     hops      = e_hop * mesh hops                (spike packets x hops, host packets included)
     static    = P_static * chips * ticks * tick_s
-Latency per inference: (T + L - 1) ticks x 1 ms (real-time tick, Merolla 2014): the chip
-needs L - 1 extra ticks for the last frame to cross L layers at one tick per hop.
+Latency per inference: (T + sum of layer delays) ticks x 1 ms (real-time tick, Merolla 2014):
+with the mapper's one-tick delays the last frame needs L - 1 extra ticks to cross L layers.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def counter_record(net: CoreNetwork, run: CoreRun, samples: int, timesteps: int,
     energy = Figure(value=float(sum(breakdown.values())), unit="J", kind="modelled",
                     source=f"preset {preset.name}: {preset.source}", breakdown=breakdown)
     latency = Figure(value=latency_s, unit="s", kind="modelled",
-                     source=f"{run.ticks} ticks (T={timesteps} + {net.depth - 1} layer hops) x "
+                     source=f"{run.ticks} ticks (T={timesteps} + {run.ticks - timesteps} ticks of layer delays) x "
                             f"{net.chip.tick_s * 1e3:g} ms real-time tick (Merolla et al. 2014)",
                      breakdown={"ticks": float(run.ticks)})
     summary = net.summary()

@@ -71,6 +71,27 @@ class CoreNetwork:
     def depth(self) -> int:
         return len(self.layer_names)
 
+    def layer_offsets(self) -> np.ndarray:
+        """Tick at which each layer processes step 0: the sum of the delays before it.
+
+        Every neuron of a layer must use the same delay, so that a layer's inputs of one step
+        arrive together; TargetError otherwise.
+        """
+        offsets = np.zeros(self.depth, np.int64)
+        for li in range(1, self.depth):
+            d = np.unique(self.dest_delay[(self.neuron_layer == li - 1) & (self.dest_axon >= 0)])
+            if d.size > 1:
+                raise TargetError(f"layer {self.layer_names[li - 1]!r} mixes axonal delays {d.tolist()}; "
+                                  f"one delay per layer keeps its outputs in step")
+            if d.size and not self.chip.min_delay <= int(d[0]) <= self.chip.max_delay:
+                raise TargetError(f"layer {self.layer_names[li - 1]!r}: delay {int(d[0])} outside "
+                                  f"{self.chip.min_delay}..{self.chip.max_delay} ticks")
+            offsets[li] = offsets[li - 1] + (int(d[0]) if d.size else 1)
+        return offsets
+
+    def ticks_per_inference(self, timesteps: int) -> int:
+        return int(max(timesteps, 1) + self.layer_offsets()[-1])
+
     def primary(self, layer: int) -> np.ndarray:
         """Hardware neuron ids of copy 0 of each logical neuron of `layer`, in logical order."""
         sel = np.flatnonzero((self.neuron_layer == layer) & (self.neuron_copy == 0))
@@ -105,7 +126,8 @@ def _incidence(block: np.ndarray, n_blocks: int, abs_signs: sp.csr_matrix) -> sp
     return use
 
 
-def _conv_candidates(layer: IntLayer, limit: int, neurons_per_core: int) -> list[tuple[int, np.ndarray]]:
+def _conv_candidates(layer: IntLayer, limit: int, neurons_per_core: int,
+                     min_copies: int = 1) -> list[tuple[int, np.ndarray]]:
     cout, oh, ow = layer.out_shape
     geo = layer.geometry
     groups = geo["groups"]
@@ -127,7 +149,7 @@ def _conv_candidates(layer: IntLayer, limit: int, neurons_per_core: int) -> list
             if cin_g * rows_in * cols_in > limit and (th, tw) != (1, 1):
                 break
             for c in chunks:
-                if c * th * tw > neurons_per_core:
+                if c * th * tw * min_copies > neurons_per_core:
                     continue
                 n_blocks = groups * (cout_g // c) * -(-oh // th) * -(-ow // tw)
                 found.append((n_blocks, c, th, tw))
@@ -145,7 +167,8 @@ def _conv_candidates(layer: IntLayer, limit: int, neurons_per_core: int) -> list
 
 def _dense_candidates(layer: IntLayer) -> list[tuple[int, np.ndarray]]:
     n = layer.n_out
-    sizes = sorted({-(-n // nb) for nb in range(1, min(n, MAX_TILINGS_TRIED) + 1)}, reverse=True)
+    sizes = sorted({-(-n // nb) for nb in range(1, min(n, MAX_TILINGS_TRIED) + 1)} | set(range(1, min(n, 256) + 1)),
+                   reverse=True)
     return [(-(-n // size), np.arange(n) // size) for size in sizes]
 
 
@@ -153,7 +176,8 @@ def _partition(layer: IntLayer, copies: np.ndarray, chip: TrueNorthChip) -> tupl
     """(block id per neuron, incidence [blocks, n_in]) of the tiling with the fewest cores that fits."""
     limit = chip.inputs_per_neuron(layer.has_bias)
     abs_signs = abs(layer.signs).astype(np.float32).tocsr()
-    candidates = _conv_candidates(layer, limit, chip.neurons_per_core) if layer.kind == "conv" else _dense_candidates(layer)
+    candidates = (_conv_candidates(layer, limit, chip.neurons_per_core, int(copies.min(initial=1)))
+                  if layer.kind == "conv" else _dense_candidates(layer))
     candidates.append((layer.n_out, np.arange(layer.n_out)))       # one neuron per core always fits
     for n_blocks, block in candidates:
         # Compact away empty blocks (tiles fully outside the map) before counting.

@@ -77,20 +77,22 @@ def stochastic_synaptic_input(counts_by_type: np.ndarray, weights: np.ndarray,
 
 def step(v: np.ndarray, synaptic_input: np.ndarray, params: NeuronParams,
          potential_bits: int = 20, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """One tick: (V [N, neurons] int64, integrated input [N, neurons]) -> (new V, spikes bool).
+    """One tick: (V [N, neurons] int, integrated input [N, neurons]) -> (new V, spikes bool).
 
     `synaptic_input` is step 1's sum (deterministic crossbar sum or `stochastic_synaptic_input`).
-    `rng` is needed only when a neuron has a stochastic leak or a threshold mask.
+    `rng` is needed only when a neuron has a stochastic leak or a threshold mask. Branches
+    skip the work of modes no neuron uses; the result is the same as the full rule.
     """
-    v = v + np.asarray(synaptic_input, dtype=np.int64)
+    v = v + np.asarray(synaptic_input, dtype=v.dtype if v.dtype.kind == "i" else np.int64)
     leak = params.leak
     if params.stochastic_leak.any():
         if rng is None:
             raise ValueError("stochastic leak needs a seeded numpy Generator (rng)")
         draw = rng.random(v.shape) < (np.abs(leak) / 256.0)
         leak = np.where(params.stochastic_leak, np.sign(leak) * draw, leak)
-    omega = np.where(params.leak_reversal, np.sign(v), 1)
-    v = v + omega * leak
+    if np.any(leak):
+        v += (np.where(params.leak_reversal, np.sign(v), 1) * leak).astype(v.dtype) \
+            if params.leak_reversal.any() else np.broadcast_to(leak, v.shape).astype(v.dtype)
 
     if params.threshold_mask.any():
         if rng is None:
@@ -101,15 +103,20 @@ def step(v: np.ndarray, synaptic_input: np.ndarray, params: NeuronParams,
     alpha = params.threshold + eta
     spikes = v >= alpha
     mode = params.reset_mode
-    fired = np.where(mode == RESET_NORMAL, params.reset_value,
-                     np.where(mode == RESET_LINEAR, v - alpha, v))
-    v = np.where(spikes, fired, v)
+    if isinstance(eta, int) and not np.any(mode != RESET_NORMAL):
+        np.copyto(v, np.broadcast_to(params.reset_value, v.shape).astype(v.dtype), where=spikes)
+    else:
+        fired = np.where(mode == RESET_NORMAL, params.reset_value,
+                         np.where(mode == RESET_LINEAR, v - alpha, v))
+        v = np.where(spikes, fired, v).astype(v.dtype)
 
     beta = params.neg_threshold + eta
     below = v < -beta
-    below_reset = np.where(mode == RESET_NORMAL, -params.reset_value,
-                           np.where(mode == RESET_LINEAR, v + beta, v))
-    v = np.where(below, np.where(params.kappa, -params.neg_threshold, below_reset), v)
+    if below.any():
+        below_reset = np.where(mode == RESET_NORMAL, -params.reset_value,
+                               np.where(mode == RESET_LINEAR, v + beta, v))
+        v = np.where(below, np.where(params.kappa, -params.neg_threshold, below_reset), v).astype(v.dtype)
 
     low, high = -(2 ** (potential_bits - 1)), 2 ** (potential_bits - 1) - 1
-    return np.clip(v, low, high), spikes
+    np.clip(v, low, high, out=v)
+    return v, spikes

@@ -15,8 +15,8 @@ bias rounding is as small as the chip permits. A model trained with ternary weig
 has exactly three values per output channel and quantizes exactly; any other weights are
 ternarised with the TWN rule (threshold 0.7 * mean |w|, Li & Liu 2016) and reported as approximate.
 
-Neurons: NIR IF (V += r*X per tick, the discrete form of dv/dt = R I with SpikingJelly's dt = 1)
-maps exactly. LIF with a finite tau decays multiplicatively, which TrueNorth's additive leak
+Neurons: NIR IF (V += dt*r*X per tick, forward Euler of dv/dt = R I; the toolchain exports
+SpikingJelly's IFNode as r = 1/dt, i.e. V += X) maps exactly. LIF with a finite tau decays multiplicatively, which TrueNorth's additive leak
 cannot express: refused (TargetError naming the node), as is any node type without a mapping.
 """
 
@@ -63,7 +63,7 @@ def _neuron_gain(name: str, node, dt: float) -> tuple[np.ndarray, np.ndarray, np
     if isinstance(node, nir.IF):
         r = np.asarray(node.r, dtype=np.float64).reshape(-1)
         v_reset = node.v_reset if node.v_reset is not None else np.zeros_like(r)
-        return r, np.asarray(node.v_threshold, np.float64).reshape(-1), np.asarray(v_reset, np.float64).reshape(-1)
+        return r * dt, np.asarray(node.v_threshold, np.float64).reshape(-1), np.asarray(v_reset, np.float64).reshape(-1)
     tau = np.asarray(node.tau, dtype=np.float64).reshape(-1)
     decay = 1.0 - dt / tau
     if np.any(np.abs(1.0 - decay) > 1e-9):
@@ -103,7 +103,6 @@ def _layer_from_nodes(syn_name: str, syn, neuron_name: str, neuron, in_shape: tu
         rows, cols, kidx, out_shape = conv_connectivity(tuple(in_shape), weight.shape, stride, padding,
                                                         dilation, groups)
         values = tern.reshape(-1)[kidx]
-        channel = rows // (out_shape[1] * out_shape[2])
         geometry = {"groups": groups, "kernel": list(weight.shape[2:]), "stride": list(stride),
                     "padding": list(padding), "dilation": list(dilation),
                     "in_channels_per_group": int(weight.shape[1])}
@@ -118,7 +117,6 @@ def _layer_from_nodes(syn_name: str, syn, neuron_name: str, neuron, in_shape: tu
         rows, cols = np.nonzero(tern)
         values = tern[rows, cols]
         out_shape = (weight.shape[0],)
-        channel = rows
         per_neuron = np.arange(weight.shape[0])
         geometry = {}
         kind = "dense"
@@ -128,7 +126,6 @@ def _layer_from_nodes(syn_name: str, syn, neuron_name: str, neuron, in_shape: tu
     signs = sp.csr_matrix((values[keep].astype(np.int8), (rows[keep], cols[keep])),
                           shape=(n_out, int(np.prod(in_shape))))
     signs.sort_indices()
-    del channel
 
     gain, v_th, v_reset = _neuron_gain(neuron_name, neuron, dt)
     if gain.size not in (1, n_out):
@@ -202,9 +199,10 @@ def quantize_graph(graph: nir.NIRGraph, chip: TrueNorthChip = DEFAULT_CHIP) -> I
         raise TargetError(f"synaptic node {pending[0]!r} is not followed by a neuron layer")
     if not layers:
         raise TargetError("graph has no synaptic + neuron layer to map")
+    # The readout votes over 2 classes x vote_size output neurons (hw_targets.readout).
     vote = int(meta.get("vote_size", 0) or 0)
-    if vote <= 0 or layers[-1].n_out % vote:
-        vote = max(1, layers[-1].n_out // 2)
+    if vote <= 0 or 2 * vote != layers[-1].n_out:
+        vote = max(1, layers[-1].n_out // 2)         # run.simulate_dir refuses an odd output count
     return IntGraph(layers=layers, input_shape=input_shape, timesteps=int(meta.get("timesteps", 0) or 0),
                     vote_size=vote, metadata=meta)
 

@@ -30,6 +30,26 @@ from hw_targets.truenorth.mapping import CoreNetwork
 from hw_targets.truenorth.neuron import RESET_NONE
 
 
+def ranc_unsupported(net: CoreNetwork) -> str | None:
+    """Why RANC cannot run this network as we simulate it, or None."""
+    if np.any(net.params.reset_mode == RESET_NONE):
+        return "RANC has no 'none' reset mode"
+    floor = net.params.kappa & (net.params.neg_threshold < net.chip.max_threshold)
+    if np.any(floor):
+        return ("RANC has no saturating negative threshold (kappa), used here by "
+                f"{int(floor.sum())} neurons (e.g. partial-sum neurons)")
+    if net.params.stochastic_leak.any() or net.params.threshold_mask.any() or net.params.leak_reversal.any():
+        return "RANC has no stochastic or leak-reversal modes"
+    return None
+
+
+def ranc_entries(net: CoreNetwork) -> int:
+    """Crossbar entries RANC's dense rows would hold: sum over cores of neurons x used axons."""
+    neurons = np.bincount(net.neuron_core, minlength=net.n_cores)
+    axons = np.bincount(net.axon_core, minlength=net.n_cores)
+    return int((neurons * axons).sum())
+
+
 def ranc_config(net: CoreNetwork) -> dict:
     width = int(net.core_xy[:, 0].max()) + 2          # + output-bus column
     height = int(net.core_xy[:, 1].max()) + 1
@@ -42,14 +62,16 @@ def ranc_config(net: CoreNetwork) -> dict:
 def ranc_packets(net: CoreNetwork, sample: np.ndarray | None) -> list[list[dict]]:
     """Host packets per tick for one sample (bool [T, n_in]); bias packets even without a sample."""
     t_steps = sample.shape[0] if sample is not None else net.timesteps
-    ticks = max(t_steps, 1) + net.depth - 1
+    offsets = net.layer_offsets()
+    ticks = net.ticks_per_inference(t_steps)
+    bias_start = offsets[net.bias_layer]
     xy = net.core_xy
     packets: list[list[dict]] = [[] for _ in range(ticks)]
     for tick in range(ticks):
         axons = []
         if sample is not None and tick < t_steps:
             axons.append(net.host_axon[np.asarray(sample[tick], bool)[net.host_input]])
-        window = (net.bias_layer <= tick) & (tick < net.bias_layer + t_steps)
+        window = (bias_start <= tick) & (tick < bias_start + t_steps)
         axons.append(net.bias_axon[window])
         axons = np.concatenate(axons) if axons else np.zeros(0, np.int64)
         cores = net.axon_core[axons]
@@ -59,8 +81,9 @@ def ranc_packets(net: CoreNetwork, sample: np.ndarray | None) -> list[list[dict]
 
 
 def ranc_input(net: CoreNetwork, sample: np.ndarray | None = None) -> dict:
-    if np.any(net.params.reset_mode == RESET_NONE):
-        raise TargetError("RANC has no 'none' reset mode; this network uses it")
+    reason = ranc_unsupported(net)
+    if reason:
+        raise TargetError(f"cannot write RANC input: {reason}")
     east = int(net.core_xy[:, 0].max()) + 1
     n_out = net.layer_sizes[-1]
     cores = []

@@ -32,18 +32,26 @@ def _check_inputs(inputs: np.ndarray, input_shape: tuple[int, ...]) -> np.ndarra
     return inputs.reshape(inputs.shape[0], inputs.shape[1], -1).astype(bool)
 
 
-def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None, preset: str,
+def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None, preset: str | None = None,
                  progress: bool = True, seed: int = 0) -> tuple[CounterRecord, np.ndarray]:
-    """inputs binary [N, T, C, H, W] -> (per-inference counters, predicted class int64 [N])."""
+    """inputs binary [N, T, C, H, W] -> (per-inference counters, predicted class int64 [N]).
+
+    preset: "merolla2014" (default), "marginal", or a JSON file of EnergyPreset fields.
+    record.extra["scores"] holds the per-sample drive-minus-stop vote rate.
+    """
     export_dir = Path(export_dir)
     energy = get_preset(preset)
     net, info = read_network(export_dir / CORES_FILE)
     x = _check_inputs(inputs, net.input_shape)
+    if 2 * net.vote_size != net.layer_sizes[-1]:
+        raise TargetError(f"last layer {net.layer_names[-1]!r} has {net.layer_sizes[-1]} neurons; the readout "
+                          f"needs 2 classes x vote_size {net.vote_size}")
     n, t_steps = x.shape[:2]
     sim = CoreSimulator(net, seed=seed)
     mode = str(info.get("readout", "all"))
     totals: CoreRun | None = None
     preds = np.zeros(n, np.int64)
+    scores = np.zeros(n, np.float64)
     starts = range(0, n, BATCH)
     if progress:
         from tqdm import tqdm
@@ -52,6 +60,8 @@ def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None
         run = sim.run(x[start:start + BATCH])
         spikes = run.output_spikes.transpose(1, 0, 2)              # [T, N, outputs]
         preds[start:start + BATCH] = readout.decide(spikes, net.vote_size, readout=mode)
+        rates = readout.vote_rates(spikes, net.vote_size, readout=mode)
+        scores[start:start + BATCH] = rates[:, 1] - rates[:, 0]
         if totals is None:
             totals = run
         else:
@@ -62,6 +72,7 @@ def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None
     if totals is None:
         raise TargetError("no input samples to simulate")
     record = counter_record(net, totals, n, t_steps, energy, model=str(info.get("model", info.get("model_name", ""))))
+    record.extra["scores"] = scores.tolist()          # drive-minus-stop vote rate, for AUC
     if labels is not None:
         labels = np.asarray(labels).reshape(-1)
         if labels.size != n:

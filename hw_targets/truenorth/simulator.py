@@ -5,7 +5,9 @@ weight[type(axon)] over its active crossbar synapses, steps its neurons (`neuron
 every spike travels as one packet to one axon, arriving `delay` ticks later (1..15, a ring
 buffer of axon activity). The host injects the input frames and drives each layer's bias axons
 during that layer's window. Layer l (0-based) processes frame t at tick t + l, so the chip runs
-T + L - 1 ticks per inference and layer l's spikes for step t are read at tick t + l.
+T + L - 1 ticks per inference and layer l's spikes for step t are read at tick t + l. With
+longer delays (1..15 ticks, one per layer) layer l starts at the sum of the delays before it
+(`CoreNetwork.layer_offsets`).
 
 `simulate_int_graph` runs the unmapped integer graph step by step (every layer within the same
 step, the SpikingJelly order). The two give identical spikes when the mapping is right.
@@ -85,14 +87,21 @@ class CoreSimulator:
         self.bias_hops = (xy[net.axon_core[net.bias_axon], 0] + 1).astype(np.float64)
         self.delays = np.unique(net.dest_delay[has])
         self.by_delay = {int(d): np.flatnonzero(has & (net.dest_delay == d)) for d in self.delays}
+        self.dest_by_delay = {d: net.dest_axon[idx] for d, idx in self.by_delay.items()}
         self.out_neurons = np.flatnonzero(out)
         self.out_index = net.dest_output[out]
         self.seed = seed
         self.layer_of = net.neuron_layer
         self.L = net.depth
+        # Neurons and axons are numbered layer after layer, so per-layer sums are segment sums.
+        self.neuron_starts = np.searchsorted(net.neuron_layer, np.arange(self.L))
+        self.axon_starts = np.searchsorted(self.axon_layer, np.arange(self.L))
 
     def _per_layer(self, values: np.ndarray, layer_of: np.ndarray) -> np.ndarray:
-        return np.bincount(layer_of, weights=values, minlength=self.L)
+        starts = self.neuron_starts if layer_of is self.layer_of else self.axon_starts
+        if values.size == 0:
+            return np.zeros(self.L)
+        return np.add.reduceat(values.astype(np.float64), starts)
 
     def run(self, inputs: np.ndarray, record_layers: bool = False) -> CoreRun:
         """inputs bool [N, T, n_in] -> CoreRun (counts summed over the N samples)."""
@@ -100,11 +109,13 @@ class CoreSimulator:
         inputs = np.asarray(inputs).astype(bool)
         n, t_steps = inputs.shape[:2]
         L = self.L
-        ticks = t_steps + L - 1
+        offsets = net.layer_offsets()
+        ticks = t_steps + int(offsets[-1])
+        bias_start = offsets[net.bias_layer]
         n_axons, n_neurons = self.drive.shape
         ring = int(max(self.delays.max(initial=1), 1)) + 1
         buffer = np.zeros((ring, n, n_axons), bool)
-        v = np.zeros((n, n_neurons), np.int64)
+        v = np.zeros((n, n_neurons), np.int32)
         rng = np.random.default_rng(self.seed)
         out = np.zeros((n, t_steps, self.out_index.size and int(self.out_index.max()) + 1), bool)
         layers = [np.zeros((n, t_steps, size), bool) for size in net.layer_sizes] if record_layers else None
@@ -116,8 +127,6 @@ class CoreSimulator:
         host_packets = 0
         lo, hi = net.chip.potential_range
         saturations = 0
-        drive_t = self.drive.T.tocsr()
-        conn_t = self.connected.T.tocsr()
         for tick in range(ticks):
             slot = tick % ring
             a = buffer[slot]
@@ -126,16 +135,18 @@ class CoreSimulator:
                 a[:, net.host_axon] |= frame
                 host_packets += int(frame.sum())
                 hops[0] += float((frame @ self.host_hops).sum()) if frame.size else 0.0
-            window = (net.bias_layer <= tick) & (tick < net.bias_layer + t_steps)
+            window = (bias_start <= tick) & (tick < bias_start + t_steps)
             if window.any():
                 a[:, net.bias_axon[window]] = True
                 host_packets += int(window.sum()) * n
                 hops[0] += float(self.bias_hops[window].sum()) * n
-            af = a.astype(np.float32)
-            syn += self._per_layer(af.sum(0) * self.fanout, self.axon_layer)
-            drive = np.rint(np.asarray(drive_t @ af.T).T).astype(np.int64)
-            reached = np.asarray(conn_t @ af.T).T > 0
-            active += self._per_layer(reached.sum(0).astype(np.float64), self.layer_of)
+            # Spikes are sparse: multiply only the active axons' crossbar rows.
+            act = sp.csr_matrix(a, dtype=np.float32)
+            syn += np.bincount(self.axon_layer[act.indices], weights=self.fanout[act.indices], minlength=L)
+            drive = (act @ self.drive).toarray()
+            drive = np.rint(drive).astype(np.int32)
+            reached = (act @ self.connected).tocsr()
+            active += np.bincount(self.layer_of[reached.indices], minlength=L)
             v, s = neuron.step(v, drive, net.params, net.chip.potential_bits, rng)
             saturations += int(((v == lo) | (v == hi)).sum())
             a[:] = False
@@ -143,13 +154,13 @@ class CoreSimulator:
             hops += self._per_layer(s.sum(0) * self.hops, self.layer_of)
             for d, idx in self.by_delay.items():
                 target = buffer[(tick + d) % ring]
-                target[:, net.dest_axon[idx]] |= s[:, idx]
-            first = tick - (L - 1)
+                target[:, self.dest_by_delay[d]] |= s[:, idx]
+            first = tick - int(offsets[-1])
             if 0 <= first < t_steps and self.out_neurons.size:
                 out[:, first, self.out_index] = s[:, self.out_neurons]
             if record_layers:
                 for li in range(L):
-                    step = tick - li
+                    step = tick - int(offsets[li])
                     if 0 <= step < t_steps:
                         layers[li][:, step] = s[:, prim[li]]
         counts = np.bincount(self.layer_of, minlength=L).astype(np.float64)

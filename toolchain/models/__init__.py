@@ -4,13 +4,14 @@
 config on. A builder module registers itself with `@register("name", kind)`; `kind` is
 "spiking" (model.net / model.vote_size, forward gives class firing rates [N, 2], MSE on rate)
 or "cnn" (forward gives one drive logit [N], BCE). Other helpers add variants (e.g.
-`snn-truenorth`) by importing `register` in their own module and listing that module in
-`BUILDER_MODULES`.
+`snn-truenorth`) as a module of this package that uses `@register`: every module here is
+imported on first use of the registry, so a new variant needs no edit in this file.
 """
 
 from __future__ import annotations
 
 import importlib
+import pkgutil
 from collections.abc import Callable
 
 from toolchain.errors import ToolchainError
@@ -18,11 +19,8 @@ from toolchain.errors import ToolchainError
 MODEL_BUILDERS: dict[str, Callable] = {}
 MODEL_KINDS: dict[str, str] = {}
 
-# Modules whose import fills the registry; a new variant adds its module here.
-BUILDER_MODULES: tuple[str, ...] = (
-    "toolchain.models.snn",
-    "toolchain.models.cnn",
-)
+# Modules of this package that hold no builders; every other module is imported on first use.
+HELPER_MODULES: frozenset[str] = frozenset({"common"})
 
 _loaded = False
 
@@ -42,8 +40,9 @@ def register(name: str, kind: str) -> Callable[[Callable], Callable]:
 def _load_builders() -> None:
     global _loaded
     if not _loaded:
-        for module in BUILDER_MODULES:
-            importlib.import_module(module)
+        for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+            if info.name not in HELPER_MODULES:
+                importlib.import_module(f"{__name__}.{info.name}")
         _loaded = True
 
 

@@ -1,0 +1,198 @@
+"""Counters, energy and latency of a simulated Loihi run (modelled from per-operation presets).
+
+Counted per layer, per core and per timestep (sums over the samples, reported per inference):
+- synaptic ops: one per synapse (nonzero weight) reached by an input spike;
+- neuron updates: active when the neuron has work (a_in, u or v nonzero, or a bias), inactive otherwise;
+- spikes out; spike messages: one per (spike, destination core); of those, the ones inside the
+  source's tile; tile hops east-west and north-south (dimension-order routing on the placement)
+  and chip-to-chip crossings. A layer's messages and hops are those that deliver spikes to it
+  (layer 0: from the host, no hops).
+Energy = sum(count x energy per op) + static power x chips x run time (presets with static power).
+Latency per timestep = slowest core (its synaptic ops, active and inactive updates times their
+durations) + the longest route among the step's messages + the mesh barrier (interpolated from
+1 to 32 tiles, extrapolated beyond). Per inference = sum over the T + L steps the chip runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from hw_targets.counters import CounterRecord, Figure, LayerCounts
+from hw_targets.loihi.chip import CostPreset
+from hw_targets.loihi.layers import QNetwork
+from hw_targets.loihi.mapping import Mapping, core_position
+from hw_targets.loihi.simulator import LayerActivity
+
+PJ = 1e-12
+NS = 1e-9
+
+
+def barrier_ns(preset: CostPreset, tiles: int) -> float:
+    slope = (preset.barrier_ns_32_tiles - preset.barrier_ns_1_tile) / 31.0
+    return preset.barrier_ns_1_tile + slope * (max(tiles, 1) - 1)
+
+
+class LoihiCounter:
+    """Accumulates what the chip does while `simulator.simulate` runs, batch by batch."""
+
+    KEYS = ("synaptic_ops", "spikes_out", "updates_active", "updates_inactive", "messages",
+            "messages_local", "hops_ew", "hops_ns", "hops_chip")
+
+    def __init__(self, net: QNetwork, mapping: Mapping, presets: list[CostPreset], steps: int):
+        self.net, self.mapping, self.presets, self.steps = net, mapping, presets, steps
+        self.samples = 0
+        self.layer = [{k: np.zeros(steps) for k in self.KEYS} for _ in net.layers]
+        cores = mapping.total_cores
+        self.core = {k: np.zeros((cores, steps)) for k in ("synaptic_ops", "updates_active", "spikes_out")}
+        self.latency_s = {p.name: [] for p in presets}
+        self.latency_parts = {p.name: np.zeros(3) for p in presets}     # compute, routing, barrier (s, summed)
+        self._work = None
+        self._route = None
+        self._cache: dict = {}
+
+    # -------------------------------------------------------------- per batch
+    def begin_batch(self, n: int) -> None:
+        cores = self.mapping.total_cores
+        self._work = {p.name: np.zeros((self.steps, n, cores)) for p in self.presets}
+        self._route = {p.name: np.zeros((self.steps, n)) for p in self.presets}
+        self._n = n
+
+    def _layer_matrices(self, k: int):
+        """Cached per layer: neuron -> core one-hot [n_out, cores] and route matrix [n_in, 5 + classes]."""
+        if k in self._cache:
+            return self._cache[k]
+        lm, routes = self.mapping.layers[k], self.mapping.routes[k]
+        n_out = len(lm.core_of)
+        onehot = sp.csr_matrix((np.ones(n_out, np.float32), (np.arange(n_out), lm.core_of - lm.first_core)),
+                               shape=(n_out, lm.cores))
+        cols = [routes.messages, routes.local, routes.hops_ew, routes.hops_ns, routes.hops_chip]
+        route_classes = []
+        for p in self.presets:
+            route_ns = (routes.max_ew * p.hop_ew_ns + routes.max_ns * p.hop_ns_ns
+                        + routes.max_chip * p.chip_hop_ns + p.message_ns * (routes.messages > 0))
+            values, which = np.unique(route_ns, return_inverse=True)
+            route_classes.append((len(cols), values))
+            onehot_r = np.zeros((route_ns.size, values.size))
+            onehot_r[np.arange(route_ns.size), which] = 1.0
+            cols += list(onehot_r.T)
+        matrix = np.stack(cols, axis=1).astype(np.float32)
+        counts = lm.counts.astype(np.float32).tocsr()
+        self._cache[k] = (onehot, matrix, route_classes, counts)
+        return self._cache[k]
+
+    def observe(self, k: int, act: LayerActivity) -> None:
+        layer, lm = self.net.layers[k], self.mapping.layers[k]
+        onehot, matrix, route_classes, counts = self._layer_matrices(k)
+        steps, n = act.spikes_out.shape[:2]
+        # spikes are sparse: products through CSR matrices cost in proportion to the spikes
+        s_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1), dtype=np.float32)
+        syn_core = np.asarray((s_in @ counts).toarray(), np.float64).reshape(steps, n, lm.cores)
+        routed = np.asarray(s_in @ matrix, np.float64).reshape(steps, n, -1)
+        if act.active.all():
+            active_core = np.broadcast_to(lm.neurons.astype(np.float64), (steps, n, lm.cores))
+        else:
+            active = sp.csr_matrix(act.active.reshape(steps * n, -1), dtype=np.float32)
+            active_core = np.asarray((active @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
+        s_out = sp.csr_matrix(act.spikes_out.reshape(steps * n, -1), dtype=np.float32)
+        spikes_core = np.asarray((s_out @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
+        inactive_core = lm.neurons[None, None, :] - active_core
+        acc = self.layer[k]
+        acc["synaptic_ops"] += syn_core.sum(axis=(1, 2))
+        acc["spikes_out"] += spikes_core.sum(axis=(1, 2))
+        acc["updates_active"] += active_core.sum(axis=(1, 2))
+        acc["updates_inactive"] += inactive_core.sum(axis=(1, 2))
+        for j, key in enumerate(("messages", "messages_local", "hops_ew", "hops_ns", "hops_chip")):
+            acc[key] += routed[:, :, j].sum(axis=1)
+        sl = slice(lm.first_core, lm.first_core + lm.cores)
+        self.core["synaptic_ops"][sl] += syn_core.sum(axis=1).T
+        self.core["updates_active"][sl] += active_core.sum(axis=1).T
+        self.core["spikes_out"][sl] += spikes_core.sum(axis=1).T
+        for p, (first, values) in zip(self.presets, route_classes):
+            t_syn = p.synop_conv_ns if layer.kind == "conv" else p.synop_dense_ns
+            self._work[p.name][:, :, sl] += (syn_core * t_syn + active_core * p.update_active_ns
+                                             + inactive_core * p.update_inactive_ns)
+            hit = routed[:, :, first:first + values.size] > 0
+            longest = np.where(hit, values[None, None, :], 0.0).max(axis=2)
+            np.maximum(self._route[p.name], longest, out=self._route[p.name])
+
+    def end_batch(self) -> None:
+        tiles = len({tuple(int(v) for v in xy) for xy in zip(*core_position(np.arange(self.mapping.total_cores),
+                                                                             self.mapping.limits)[:2])})
+        for p in self.presets:
+            compute = self._work[p.name].max(axis=2)                          # [steps, n] ns
+            route = self._route[p.name]
+            barrier = barrier_ns(p, tiles)
+            per_sample = (compute + route).sum(axis=0) + barrier * self.steps
+            self.latency_s[p.name].extend((per_sample * NS).tolist())
+            self.latency_parts[p.name] += np.array([compute.sum(), route.sum(), barrier * self.steps * self._n]) * NS
+        self.samples += self._n
+        self._work = self._route = None
+
+    # -------------------------------------------------------------- results
+    def _energy(self, p: CostPreset) -> tuple[list[float], dict[str, float], float]:
+        per_layer = []
+        parts = {"synaptic_ops": 0.0, "neuron_updates": 0.0, "spikes_out": 0.0, "messages": 0.0, "hops": 0.0}
+        for layer, acc in zip(self.net.layers, self.layer):
+            e_syn = p.synop_conv_pj if layer.kind == "conv" else p.synop_dense_pj
+            terms = {"synaptic_ops": acc["synaptic_ops"].sum() * e_syn,
+                     "neuron_updates": acc["updates_active"].sum() * p.update_active_pj
+                     + acc["updates_inactive"].sum() * p.update_inactive_pj,
+                     "spikes_out": acc["spikes_out"].sum() * p.spike_out_pj,
+                     "messages": acc["messages"].sum() * p.message_pj,
+                     "hops": acc["hops_ew"].sum() * p.hop_ew_pj + acc["hops_ns"].sum() * p.hop_ns_pj
+                     + acc["hops_chip"].sum() * p.chip_hop_pj}
+            for key, value in terms.items():
+                parts[key] += value * PJ / self.samples
+            per_layer.append(sum(terms.values()) * PJ / self.samples)
+        latency = float(np.mean(self.latency_s[p.name]))
+        static = p.static_mw_per_chip * 1e-3 * self.mapping.chips * latency
+        parts["static"] = static
+        return per_layer, parts, static
+
+    def figures(self, p: CostPreset) -> tuple[Figure, Figure, list[float]]:
+        per_layer, parts, _ = self._energy(p)
+        energy = Figure(value=float(sum(parts.values())), unit="J", kind="modelled",
+                        source=f"preset {p.name}: {p.citation}", breakdown={k: float(v) for k, v in parts.items()})
+        compute, route, barrier = self.latency_parts[p.name] / self.samples
+        latency = Figure(value=float(np.mean(self.latency_s[p.name])), unit="s", kind="modelled",
+                         source=f"preset {p.name}: {p.citation}",
+                         breakdown={"slowest_core": float(compute), "routing": float(route), "barrier": float(barrier),
+                                    "per_timestep": float(np.mean(self.latency_s[p.name])) / self.steps})
+        return energy, latency, per_layer
+
+    def record(self, model: str, main: CostPreset, input_timesteps: int) -> CounterRecord:
+        energy, latency, per_layer_energy = self.figures(main)
+        inv = 1.0 / max(self.samples, 1)
+        layers = []
+        for layer, lm, acc, e in zip(self.net.layers, self.mapping.layers, self.layer, per_layer_energy):
+            layers.append(LayerCounts(
+                name=layer.name, neurons=layer.n_out, synapses=lm.synapses,
+                synaptic_ops=float(acc["synaptic_ops"].sum() * inv), spikes_out=float(acc["spikes_out"].sum() * inv),
+                neuron_updates_active=float(acc["updates_active"].sum() * inv),
+                neuron_updates_inactive=float(acc["updates_inactive"].sum() * inv),
+                hops=float((acc["hops_ew"].sum() + acc["hops_ns"].sum() + acc["hops_chip"].sum()) * inv),
+                cores=lm.cores, energy_j=float(e)))
+        others = {}
+        for p in self.presets:
+            e, lat, _ = self.figures(p)
+            others[p.name] = {"energy": e.__dict__, "latency": lat.__dict__}
+        extra = {
+            "input_timesteps": input_timesteps,
+            "run_timesteps": self.steps,
+            "presets": others,
+            "layers_detail": {layer.name: {"messages": float(acc["messages"].sum() * inv),
+                                           "messages_within_tile": float(acc["messages_local"].sum() * inv),
+                                           "hops_east_west": float(acc["hops_ew"].sum() * inv),
+                                           "hops_north_south": float(acc["hops_ns"].sum() * inv),
+                                           "chip_crossings": float(acc["hops_chip"].sum() * inv),
+                                           "per_timestep": {k: (acc[k] * inv).tolist() for k in
+                                                            ("synaptic_ops", "spikes_out", "updates_active")}}
+                              for layer, acc in zip(self.net.layers, self.layer)},
+            "per_core_timestep": {k: (v * inv).tolist() for k, v in self.core.items()},
+        }
+        resources = {"cores": float(self.mapping.total_cores), "chips": float(self.mapping.chips),
+                     "synapses": float(sum(lm.synapses for lm in self.mapping.layers)),
+                     "neurons": float(sum(layer.n_out for layer in self.net.layers))}
+        return CounterRecord(target="loihi", model=model, samples=self.samples, timesteps=input_timesteps, layers=layers,
+                             energy=energy, latency=latency, preset=main.name, resources=resources, extra=extra)

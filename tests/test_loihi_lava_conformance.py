@@ -1,0 +1,118 @@
+"""Our Loihi simulator vs Intel's Lava (fixed_pt), timestep by timestep, in the Lava venv.
+
+Runs when `make lava-env` has built the venv (make test builds it); skips only where no Python 3.10
+exists to build it with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hw_targets.loihi import export, lava_ref, run, synthetic
+from hw_targets.loihi.layers import QLayer, QNetwork
+from hw_targets.loihi.netx import lava_dense_weights
+from hw_targets.loihi.simulator import UV_MAX, latency_steps, simulate
+
+pytestmark = pytest.mark.lava
+
+
+@pytest.fixture(scope="module", autouse=True)
+def lava_available():
+    if lava_ref.lava_python() is None:
+        if lava_ref.find_python310() is None:
+            pytest.skip("no Python 3.10 on this machine (LAVA_PYTHON, PATH, pyenv): Lava 0.10 cannot be installed")
+        pytest.fail(f"Python 3.10 exists but the Lava venv {lava_ref.lava_venv()} is missing: run `make lava-env`")
+
+
+def _chain(rng, sizes, extreme: bool) -> tuple[QNetwork, list[int]]:
+    layers, bits = [], []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        w = rng.integers(-256, 255, (n_out, n_in))
+        if extreme:
+            w[0] = 254                                           # all-positive row drives u past 2^23: wrap
+            w[1] = -256                                          # all-negative row drives v into the clip
+        layers.append(QLayer(name=f"dense{i}", neuron_name=f"lif{i}", kind="dense", input_shape=(n_in,),
+                             output_shape=(n_out,), weight=w, weight_exp=int(rng.integers(4, 8) if extreme else
+                                                                               rng.integers(-2, 3)),
+                             bias=rng.integers(-200, 200, n_out), bias_exp=int(rng.integers(0, 7)),
+                             du=int(rng.integers(0, 4096)), dv=int(rng.integers(0, 4096)),
+                             vth=int(rng.integers(1000, 60000) if extreme else rng.integers(10, 2000))))
+        bits.append(int(rng.integers(4, 9)))
+    return QNetwork(layers=layers, input_shape=(sizes[0],)), bits
+
+
+@pytest.mark.parametrize("extreme", [False, True], ids=["typical", "wrap-and-clip"])
+def test_random_dense_lif_chain_matches_lava(extreme):
+    rng = np.random.default_rng(11 + extreme)
+    net, bits = _chain(rng, [24, 16, 12, 8], extreme)
+    steps_in, n = 12, 3
+    x = (rng.random((n, steps_in, 24)) < 0.5).astype(np.int64)
+    ref = lava_ref.run_chain(net, x, bits, steps=steps_in + len(net.layers))
+    for layer, b in zip(net.layers, bits):
+        layer.weight = lava_dense_weights(layer.weight, b)
+    _, traces = simulate(net, x.swapaxes(0, 1), record=True)
+    for k, trace in enumerate(traces):
+        u, v = trace.u.swapaxes(0, 1), trace.v.swapaxes(0, 1)
+        assert np.array_equal(u, ref[f"u{k}"]), f"layer {k}: u differs at {np.argwhere(u != ref[f'u{k}'])[:3]}"
+        assert np.array_equal(v, ref[f"v{k}"]), f"layer {k}: v differs at {np.argwhere(v != ref[f'v{k}'])[:3]}"
+    if extreme:
+        u_all = np.concatenate([t.u.ravel() for t in traces])
+        v_all = np.concatenate([t.v.ravel() for t in traces])
+        wrapped = np.abs(np.diff(np.stack([t.u for t in traces][0], 0), axis=0)).max() > UV_MAX
+        assert wrapped, "the extreme case must wrap u"
+        assert (np.abs(v_all) == UV_MAX - 1).any(), "the extreme case must clip v"
+        assert np.abs(u_all).max() <= UV_MAX
+
+
+def test_exported_deployable_snn_matches_lava_netx(tmp_path):
+    graph = synthetic.deployable_graph(3, input_hw=(16, 16), channels=(4, 8), dense=(8, 4), pool_first=True)
+    export.export_target(graph, tmp_path, {"model": "conformance"})
+    net, _ = run.load_export(tmp_path)
+    x = synthetic.random_spikes(5, 2, 6, (2, 16, 16), rate=0.3)
+    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=6 + latency_steps(net))
+    _, traces = simulate(net, x.swapaxes(0, 1), record=True)
+    spikes_seen = 0
+    for k, trace in enumerate(traces):
+        for key, ours in (("u", trace.u), ("v", trace.v)):
+            assert np.array_equal(ours.swapaxes(0, 1), ref[f"{key}{k}"]), f"layer {k} {key} differs from Lava"
+        spikes_seen += int(ref[f"s{k}"].sum())
+    assert spikes_seen > 0
+
+
+def test_torch_deployable_snn_with_avg_pooling_exports_and_matches_lava(tmp_path):
+    """The project's own snn-deployable (AvgPool2d variant), exported by toolchain to NIR, then to netx."""
+    torch = pytest.importorskip("torch")
+    from toolchain.models import build_model
+    from toolchain.nir_export import export_model
+
+    torch.manual_seed(0)
+    model = build_model({"name": "snn-deployable", "channels": 4, "hidden": 16, "height": 32, "width": 32,
+                         "pooling": "avgpool"})
+    with torch.no_grad():
+        for module in model.net.modules():
+            if isinstance(module, (torch.nn.Conv2d, torch.nn.Linear)):
+                module.weight.mul_(10.0)                 # untrained weights, scaled so every layer spikes
+    graph = export_model(model, (2, 32, 32), dt=1e-3, metadata={"timesteps": 4})
+    export.export_target(graph, tmp_path, {"model_name": "snn-deployable"})
+    net, _ = run.load_export(tmp_path)
+    x = synthetic.random_spikes(9, 2, 4, (2, 32, 32), rate=0.3)
+    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=4 + latency_steps(net))
+    _, traces = simulate(net, x.swapaxes(0, 1), record=True)
+    for k, trace in enumerate(traces):
+        for key, ours in (("u", trace.u), ("v", trace.v)):
+            assert np.array_equal(ours.swapaxes(0, 1), ref[f"{key}{k}"]), f"layer {k} {key} differs from Lava"
+    assert int(ref[f"s{len(traces) - 1}"].sum()) > 0
+
+
+def test_simulate_command_lava_check_reports_identity(tmp_path, capsys):
+    from hw_targets import nir_io
+    from toolchain.cli import main
+
+    graph = synthetic.deployable_graph(6, input_hw=(16, 16), channels=(4,), dense=(6,), timesteps=4, vote_size=3)
+    nir_io.save_graph(graph, tmp_path / "g.nir")
+    assert main(["export", str(tmp_path / "g.nir"), "--target", "loihi", "--out", str(tmp_path / "exp")]) == 0
+    np.savez(tmp_path / "sp.npz", input=synthetic.random_spikes(6, 2, 4, (2, 16, 16), rate=0.3))
+    capsys.readouterr()
+    assert main(["simulate", str(tmp_path / "exp"), "--input", str(tmp_path / "sp.npz"), "--lava-check", "2"]) == 0
+    assert "Lava conformance on 2 samples, 2 layers: spikes, u and v identical at every step" in capsys.readouterr().out

@@ -1,0 +1,71 @@
+"""`snn-deploy simulate` on Loihi exports: --input spikes, --data with the export's data_config, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from hw_targets import nir_io
+from hw_targets.counters import CounterRecord
+from hw_targets.loihi import synthetic
+from toolchain.cli import main
+from toolchain.preprocess import make_data_config
+
+
+@pytest.fixture(scope="module")
+def export_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sim_cli")
+    graph = synthetic.deployable_graph(4, input_hw=(24, 16), channels=(4, 8), dense=(2 * 3,), timesteps=4,
+                                       vote_size=3)
+    nir_io.save_graph(graph, root / "g.nir")
+    assert main(["export", str(root / "g.nir"), "--target", "loihi", "--out", str(root / "exp")]) == 0
+    return root
+
+
+def test_simulate_input_npz_writes_a_counter_record(export_dir, capsys):
+    root = export_dir
+    np.savez(root / "sp.npz", input=synthetic.random_spikes(0, 4, 4, (2, 24, 16), rate=0.3),
+             labels=np.array([0, 1, 1, 0]))
+    assert main(["simulate", str(root / "exp"), "--input", str(root / "sp.npz"), "--preset", "sanafe",
+                 "--out", str(root / "rec.json")]) == 0
+    text = capsys.readouterr().out
+    assert "accuracy (on simulator)" in text and "modelled" in text and "energy nJ" in text
+    record = CounterRecord.read_json(root / "rec.json")
+    assert record.target == "loihi" and record.samples == 4 and record.preset == "sanafe"
+    assert 0.0 <= record.accuracy["input"] <= 1.0
+    assert record.energy.kind == record.latency.kind == "modelled"
+    assert record.totals()["synaptic_ops"] > 0
+    assert "scores" not in record.extra and record.extra["metrics"]["input"]["samples"] == 4
+
+
+def test_simulate_data_prepares_input_as_training_did(export_dir, capsys):
+    root = export_dir
+    data = root / "d.h5"
+    assert main(["data", "generate", "--out", str(data), "--samples", "6", "--seed", "2", "--width", "64",
+                 "--height", "48", "--subframes", "2", "--workers", "1"]) == 0
+    shutil.copytree(root / "exp", root / "exp_data")
+    meta = json.loads((root / "exp_data" / "export.json").read_text())
+    meta["data_config"] = make_data_config(str(data), 48, 64, downsample=2, bins_per_observation=2,
+                                           encoding="binary")
+    (root / "exp_data" / "export.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    assert main(["simulate", str(root / "exp_data"), "--data", str(data), "--samples", "2",
+                 "--out", str(root / "rec_data.json")]) == 0
+    record = CounterRecord.read_json(root / "rec_data.json")
+    assert set(record.accuracy) == {"test_in", "test_out"}
+    assert record.extra["metrics"]["test_in"]["samples"] <= 2
+
+
+def test_simulate_errors_are_one_line(export_dir, capsys):
+    root = export_dir
+    np.savez(root / "ok.npz", input=synthetic.random_spikes(0, 1, 4, (2, 24, 16)))
+    assert main(["simulate", str(root / "missing"), "--input", str(root / "ok.npz")]) == 1
+    assert main(["simulate", str(root / "exp"), "--input", str(root / "ok.npz"), "--preset", "bogus"]) == 1
+    np.savez(root / "bad.npz", input=np.ones((1, 4, 2, 8, 8)))
+    assert main(["simulate", str(root / "exp"), "--input", str(root / "bad.npz")]) == 1
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "bogus" in err and "do not fit" in err
+    assert "Traceback" not in err

@@ -1,0 +1,103 @@
+"""Export folder round trip, RANC files, counters and energy presets of the TrueNorth target."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hw_targets.errors import TargetError
+from hw_targets.truenorth.chip import PRESETS, fit_marginal_energy
+from hw_targets.truenorth.config_io import read_network
+from hw_targets.truenorth.export import build_network, export_target
+from hw_targets.truenorth.run import simulate_dir
+from hw_targets.truenorth.simulator import simulate_cores
+from truenorth_nets import random_graph
+
+
+def test_marginal_preset_is_the_fit_of_the_published_sweep():
+    e, static = fit_marginal_energy()
+    assert 2.2e-12 < e < 2.4e-12 and 0.063 < static < 0.066
+    assert PRESETS["marginal"].energy_per_synaptic_event_j == e
+    assert PRESETS["merolla2014"].energy_per_synaptic_event_j == 26e-12
+
+
+def test_export_writes_config_that_simulates_like_the_mapped_network(tmp_path):
+    graph = random_graph(8)
+    summary = export_target(graph, tmp_path, {"model": "random"})
+    for name in summary["files"].values():
+        assert (tmp_path / name).is_file()
+    assert not list(tmp_path.glob("*.tmp"))
+    loaded, info = read_network(tmp_path / "truenorth_cores.json.gz")
+    assert info["model"] == "random"
+    net, _ = build_network(graph)
+    x = np.random.default_rng(2).random((5, 4, 2, 6, 6)) < 0.4
+    a = simulate_cores(net, x.reshape(5, 4, -1))
+    b = simulate_cores(loaded, x.reshape(5, 4, -1))
+    assert np.array_equal(a.output_spikes, b.output_spikes)
+    record, preds = simulate_dir(tmp_path, x.astype(np.float32), np.zeros(5, int), "merolla2014", progress=False)
+    assert preds.shape == (5,) and 0.0 <= record.accuracy["simulator"] <= 1.0
+    totals = record.totals()
+    assert totals["synaptic_ops"] == pytest.approx(a.synaptic_events.sum() / 5)
+    assert record.energy.kind == "modelled" and record.energy.unit == "J"
+    assert record.energy.value == pytest.approx(26e-12 * totals["synaptic_ops"])
+    assert record.latency.value == pytest.approx((4 + 4 - 1) * 1e-3)
+    marginal, _ = simulate_dir(tmp_path, x, None, "marginal", progress=False)
+    assert marginal.energy.breakdown["static_j"] == pytest.approx(PRESETS["marginal"].static_power_w * 7e-3)
+
+
+def test_ranc_files_follow_the_ranc_input_format(tmp_path):
+    graph = random_graph(9)
+    export_target(graph, tmp_path, {})
+    cfg = json.loads((tmp_path / "ranc_config.json").read_text())
+    data = json.loads((tmp_path / "ranc_input.json").read_text())
+    assert cfg["num_axons"] == 256 and cfg["num_weights"] == 4 and cfg["max_tick_offset"] == 16
+    assert set(data) == {"packets", "output_bus", "cores"}
+    net, _ = read_network(tmp_path / "truenorth_cores.json.gz")
+    assert len(data["cores"]) == net.n_cores
+    keys = {"reset_potential", "weights", "leak", "positive_threshold", "negative_threshold",
+            "destination_core_offset", "destination_axon", "destination_tick", "current_potential", "reset_mode"}
+    synapses = 0
+    for core in data["cores"]:
+        assert len(core["connections"]) == len(core["neurons"]) <= cfg["num_neurons"]
+        assert len(core["axons"]) <= cfg["num_axons"]
+        for n in core["neurons"]:
+            assert set(n) == keys and n["destination_tick"] == 0
+            x, y = core["coordinates"][0] + n["destination_core_offset"][0], core["coordinates"][1] + n["destination_core_offset"][1]
+            assert 0 <= x < cfg["num_cores_x"] and 0 <= y < cfg["num_cores_y"]
+        synapses += sum(map(sum, core["connections"]))
+    assert synapses == net.crossbar.nnz
+
+
+def test_simulate_dir_refuses_wrong_inputs(tmp_path):
+    export_target(random_graph(8), tmp_path, {"ranc": False})
+    with pytest.raises(TargetError, match="expects"):
+        simulate_dir(tmp_path, np.zeros((2, 4, 2, 5, 5)), None, "merolla2014", progress=False)
+    with pytest.raises(TargetError, match="binary"):
+        simulate_dir(tmp_path, np.full((2, 4, 2, 6, 6), 2.0), None, "merolla2014", progress=False)
+    with pytest.raises(TargetError, match="preset"):
+        simulate_dir(tmp_path, np.zeros((2, 4, 2, 6, 6)), None, "nope", progress=False)
+    with pytest.raises(TargetError, match="no TrueNorth core configuration"):
+        simulate_dir(tmp_path / "missing", np.zeros((2, 4, 2, 6, 6)), None, "merolla2014", progress=False)
+
+
+def test_preset_names_default_and_files(tmp_path):
+    from hw_targets.truenorth.chip import get_preset
+    assert get_preset("default").name == "merolla2014" and get_preset(None).name == "merolla2014"
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"name": "mine", "energy_per_synaptic_event_j": 1e-12, "static_power_w": 0.0,
+                                "energy_per_hop_j": 0.0, "source": "test"}))
+    assert get_preset(str(path)).energy_per_synaptic_event_j == 1e-12
+    with pytest.raises(TargetError, match="unknown TrueNorth energy preset"):
+        get_preset("loihi")
+
+
+def test_partial_sum_export_is_opt_in_and_skips_ranc(tmp_path):
+    graph = random_graph(13, in_shape=(32, 5, 5), convs=((4, 3, 1, 1, 1),), dense=(), bias=False)
+    with pytest.raises(TargetError, match="fan-in"):
+        export_target(graph, tmp_path / "refused", {})
+    summary = export_target(graph, tmp_path / "approx", {"allow_partial_sums": True})
+    assert [layer["layer"] for layer in summary["layers"]] == ["conv0/partial", "conv0"]
+    assert "kappa" in summary["ranc"] and "ranc_input" not in summary["files"]
+    x = np.random.default_rng(0).random((2, 3, 32, 5, 5)) < 0.2
+    record, preds = simulate_dir(tmp_path / "approx", x, None, "merolla2014", progress=False)
+    assert preds.shape == (2,) and record.latency.value == pytest.approx((3 + 1) * 1e-3)

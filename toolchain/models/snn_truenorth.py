@@ -1,0 +1,142 @@
+"""`snn-truenorth`: a spiking classifier that maps onto TrueNorth cores without approximation.
+
+TrueNorth gives a neuron at most 128 inputs (256 axons, a positive- and a negative-type copy of
+each input) and integer, additive-only neuron dynamics. Following Esser et al. (PNAS 2016):
+- every convolution is grouped so that (in_channels / groups) * 3 * 3 <= 128 (here 72 or 18);
+- weights are ternary {-alpha, 0, +alpha} per output channel in the forward pass, trained with a
+  straight-through estimator (TWN rule: zero below 0.7 * mean |w|, Li & Liu 2016). The
+  ternarisation is a `torch.nn.utils.parametrize` parametrization, so `conv.weight` *is* the
+  ternary weight and the NIR export writes it as such (latent float weights stay in the
+  state_dict as `parametrizations.weight.original`);
+- neurons are SpikingJelly IFNode (H = V + X, hard reset to 0): TrueNorth has no multiplicative
+  leak, so LIF decay would not map exactly;
+- downsampling by stride-2 convolutions (no pooling: pooled spike counts are not spikes);
+- the head is one masked Linear layer in which output neuron o sees one chunk of at most 128
+  flattened features (chunk o mod vote_size), so every class's vote group covers all features.
+BatchNorm (folded into the convolution at export) keeps per-channel ternary weights, adds a
+bias that the target places on a bias axon.
+
+Contract as `toolchain.models.snn`: `model.net` maps [T, N, C, H, W] -> spikes [T, N, 2 * vote_size],
+`model.vote_size`, forward returns class rates [N, 2].
+"""
+
+from __future__ import annotations
+
+import torch
+from spikingjelly.activation_based import layer, neuron, surrogate
+from torch import nn
+from torch.nn.utils import parametrize
+
+from toolchain.errors import ToolchainError
+from toolchain.models import register
+from toolchain.models.common import NUM_CLASSES, check_input_size, with_defaults
+from toolchain.models.snn import SpikingVoteClassifier
+
+TWN_FACTOR = 0.7
+FAN_IN_LIMIT = 128           # TrueNorth: 256 axons per core / 2 axons per ternary input
+
+DEFAULTS: dict = {
+    "in_channels": 2,
+    "height": 144,
+    "width": 128,
+    "channels": 64,          # widest conv; blocks use [c/4, c/2, c/2, c, c]
+    "groups": [1, 2, 4, 8, 8],
+    "vote_size": 10,
+    "readout": "all",
+    "batch_norm": True,
+    "ternary": True,
+    "head_fan_in": FAN_IN_LIMIT,
+    "head_init": 0.3,        # uniform init bound of the head's latent weights
+    "enforce_fan_in": True,  # False: allow convs over 128 inputs (for the partial-sum approximation)
+    "surrogate_alpha": 2.0,
+    "detach_reset": True,
+    # accepted for CLI compatibility with the other spiking models, unused here:
+    "hidden": 512, "tau": 2.0, "decay_input": False, "plif": False, "dropout": 0.0,
+}
+
+
+class Ternary(nn.Module):
+    """Per-output-channel ternary weights with a straight-through gradient."""
+
+    def forward(self, weight: torch.Tensor) -> torch.Tensor:
+        flat = weight.reshape(weight.shape[0], -1)
+        mag = flat.abs()
+        delta = TWN_FACTOR * mag.mean(1, keepdim=True)
+        keep = (mag > delta).to(weight.dtype)
+        alpha = (mag * keep).sum(1, keepdim=True) / keep.sum(1, keepdim=True).clamp_min(1)
+        tern = (torch.sign(flat) * keep * alpha).reshape(weight.shape)
+        return weight + (tern - weight).detach()
+
+
+class FixedMask(nn.Module):
+    """Zeroes the weights outside a fixed connectivity mask (applied before ternarisation)."""
+
+    def __init__(self, mask: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("mask", mask)
+
+    def forward(self, weight: torch.Tensor) -> torch.Tensor:
+        return weight * self.mask
+
+
+def head_mask(features: int, outputs: int, vote_size: int, fan_in: int) -> torch.Tensor:
+    """[outputs, features] 0/1: output o sees chunk (o mod vote_size) mod chunks of <= fan_in features."""
+    chunks = -(-features // fan_in)
+    size = -(-features // chunks)
+    mask = torch.zeros(outputs, features)
+    for o in range(outputs):
+        c = (o % vote_size) % chunks
+        mask[o, c * size:(c + 1) * size] = 1
+    return mask
+
+
+def _widths(channels: int) -> list[int]:
+    return [max(1, channels // 4), max(1, channels // 2), max(1, channels // 2), channels, channels]
+
+
+@register("snn-truenorth", "spiking")
+def build_snn_truenorth(model_config: dict) -> SpikingVoteClassifier:
+    """Grouped stride-2 ternary convolutions + IF neurons + a masked ternary head (see module doc)."""
+    config = with_defaults(model_config, DEFAULTS)
+    if config["plif"]:
+        raise ToolchainError("snn-truenorth uses IF neurons; --plif does not apply")
+    widths = _widths(int(config["channels"]))
+    groups = list(config["groups"])
+    if len(groups) != len(widths):
+        raise ToolchainError(f"snn-truenorth: groups needs {len(widths)} entries, got {groups}")
+    check_input_size("snn-truenorth", config["height"], config["width"], len(widths))
+
+    def spiking() -> nn.Module:
+        return neuron.IFNode(v_threshold=1.0, v_reset=0.0, detach_reset=config["detach_reset"],
+                             surrogate_function=surrogate.ATan(alpha=config["surrogate_alpha"]))
+
+    body: list[nn.Module] = []
+    c_in, h, w = config["in_channels"], config["height"], config["width"]
+    for i, (c_out, g) in enumerate(zip(widths, groups)):
+        if c_in % g or c_out % g:
+            raise ToolchainError(f"snn-truenorth block {i}: groups {g} must divide {c_in} and {c_out} channels")
+        fan_in = c_in // g * 9
+        if fan_in > FAN_IN_LIMIT and config["enforce_fan_in"]:
+            raise ToolchainError(f"snn-truenorth block {i}: fan-in {fan_in} (= {c_in}/{g} x 3 x 3) exceeds "
+                                 f"TrueNorth's {FAN_IN_LIMIT}; raise groups")
+        conv = layer.Conv2d(c_in, c_out, 3, stride=2, padding=1, groups=g, bias=not config["batch_norm"])
+        if config["ternary"]:
+            parametrize.register_parametrization(conv, "weight", Ternary())
+        body.append(conv)
+        if config["batch_norm"]:
+            body.append(layer.BatchNorm2d(c_out))
+        body.append(spiking())
+        c_in, h, w = c_out, (h + 1) // 2, (w + 1) // 2
+    features = c_in * h * w
+    outputs = NUM_CLASSES * config["vote_size"]
+    fc = layer.Linear(features, outputs, bias=False)
+    # Default init (|w| < 1/sqrt(features)) leaves IF outputs below threshold 1 for most of a
+    # short training run; start with weights that let a few dozen input spikes fire an output.
+    with torch.no_grad():
+        fc.weight.uniform_(-config["head_init"], config["head_init"])
+    mask = head_mask(features, outputs, config["vote_size"], min(int(config["head_fan_in"]), FAN_IN_LIMIT))
+    parametrize.register_parametrization(fc, "weight", FixedMask(mask))
+    if config["ternary"]:
+        parametrize.register_parametrization(fc, "weight", Ternary())
+    net = nn.Sequential(*body, layer.Flatten(), fc, spiking())
+    return SpikingVoteClassifier(net, config["vote_size"], config["readout"])
