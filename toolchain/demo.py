@@ -110,8 +110,11 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
         models.append(TRUENORTH_MODEL)
     for model in models:
         folder = out / "train" / model
+        # snn-truenorth's blocks use [c/4, c/2, c/2, c, c] channels in groups of up to 8, so c must be a
+        # multiple of 16.
+        channels = -(-c.channels // 16) * 16 if model == TRUENORTH_MODEL else c.channels
         run.step(f"train-{model}", ["train", "--model", model, "--data", data, "--out", str(folder),
-                                    "--epochs", str(c.epochs), "--seed", str(c.seed), "--channels", str(c.channels),
+                                    "--epochs", str(c.epochs), "--seed", str(c.seed), "--channels", str(channels),
                                     "--hidden", str(c.hidden), "--downsample", str(c.downsample)],
                  [folder / "checkpoint.pt", folder / "metrics.json"], seed=c.seed)
 

@@ -101,10 +101,12 @@ def answer_q3(run: RunData) -> Answer:
         # about as much as the CNN (an upper estimate: neuron updates and static power do not scale).
         break_even = rate * ratio if rate is not None else None
         latency = (f", latency {fmt(rec.latency.value * 1e3)} ms {rec.latency.kind}" if rec.latency else "")
+        relation = (f"{fmt(ratio)}x less than the CNN with memory" if ratio >= 1 else
+                    f"{fmt(1 / ratio)}x more than the CNN with memory")
         evidence.append(f"{rec.model} on {rec.target} ({rec.preset}): {fmt(rec.energy.value * 1e6)} uJ per inference "
-                        f"({rec.energy.kind}, {rec.energy.source}) at {fmt(rate)} spikes per neuron per timestep; "
-                        f"{fmt(ratio)}x less than the CNN with memory; break-even near {fmt(break_even)} spikes "
-                        f"per neuron per timestep{latency} ({r.source})")
+                        f"({rec.energy.kind}, {rec.energy.source}) at {fmt(rate)} spikes per neuron per timestep, "
+                        f"{relation}; break-even near {fmt(break_even)} spikes per neuron per timestep"
+                        f"{latency} ({r.source})")
     if len(cheaper) == len(chips):
         verdict = ("Yes, in modelled energy: the SNN on every simulated chip uses less energy per inference than "
                    "the CNN-DVS on the CPU baseline with memory traffic counted, at the spike rates measured here.")

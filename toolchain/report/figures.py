@@ -17,8 +17,13 @@ FOOTNOTE_SIZE = 7
 
 
 def _save(fig, path: Path, footnote: str) -> str:
-    fig.text(0.01, 0.005, footnote, fontsize=FOOTNOTE_SIZE, ha="left", va="bottom", wrap=True)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    import textwrap
+
+    width_in, height_in = fig.get_size_inches()
+    lines = textwrap.wrap(footnote, width=int(width_in * 17)) or [""]
+    fig.text(0.01, 0.005, "\n".join(lines), fontsize=FOOTNOTE_SIZE, ha="left", va="bottom")
+    # Reserve the footnote's height (about 0.13 inch per line) below the axes.
+    fig.tight_layout(rect=(0, min(0.5, (0.13 * len(lines) + 0.05) / height_in), 1, 1))
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
@@ -82,11 +87,23 @@ def operations_figure(run: RunData, out: Path) -> str | None:
     return _save(fig, out / "operations.png", "Counted by the simulators and the baseline operation counter.")
 
 
+def _distinct_energy(recs):
+    """Runtimes of one baseline share their modelled energy: keep one bar per model and figure."""
+    seen, out = set(), []
+    for r in recs:
+        key = (r.model, r.preset, round(r.energy.value, 15), r.target.split("-")[0])
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
+
+
 def energy_figure(run: RunData, out: Path) -> str | None:
-    recs = [r for r in _records(run) if r.energy is not None]
+    recs = _distinct_energy([r for r in _records(run) if r.energy is not None])
     if not recs:
         return None
-    labels = [f"{r.model}\n{r.target}\n{r.preset or ''}" for r in recs]
+    labels = [f"{r.model}\n{r.target.split('-')[0] if r.target.startswith(('cpu', 'cuda')) else r.target}"
+              f"\n{r.preset or ''}" for r in recs]
     total = np.array([r.energy.value for r in recs]) * 1e6
     compute = np.array([c if (c := compute_only_j(r)) is not None else np.nan for r in recs]) * 1e6
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(recs) + 2), 4))
@@ -120,7 +137,7 @@ def latency_figure(run: RunData, out: Path) -> str | None:
 
 
 def layer_energy_figure(run: RunData, out: Path) -> str | None:
-    recs = [r for r in _records(run) if any(layer.energy_j > 0 for layer in r.layers)]
+    recs = _distinct_energy([r for r in _records(run) if r.energy is not None and any(layer.energy_j > 0 for layer in r.layers)])
     if not recs:
         return None
     fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(recs) + 2), 4))

@@ -1,0 +1,85 @@
+"""The demo pipeline at a tiny size, end to end, and its report traced back to the JSON files."""
+
+import json
+
+import pytest
+
+from hw_targets.counters import CounterRecord
+from toolchain.demo import DemoConfig, run_demo
+from toolchain.run_manifest import RunManifest
+
+TINY = DemoConfig(samples=12, epochs=1, channels=4, hidden=16, downsample=8, baseline_runs=5)
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    report = run_demo(out, TINY, argv=["snn-deploy", "demo", "--tiny-test"])
+    return out, report
+
+
+def _record(path, target, model, preset):
+    payload = json.loads(path.read_text())
+    items = payload if isinstance(payload, list) else payload.get("records", [payload])
+    for item in items:
+        rec = CounterRecord.from_dict(item)
+        if rec.target == target and rec.model == model and (rec.preset or "-") == preset:
+            return rec
+    raise AssertionError(f"{path}: no record for {target}/{model}/{preset}")
+
+
+def test_demo_runs_every_stage(demo_run):
+    out, report = demo_run
+    manifest = RunManifest.read(out)
+    names = [s.name for s in manifest.steps]
+    skipped = next(s for s in manifest.steps if s.name == "skipped").config["skipped"]
+    assert skipped == []
+    for stage in ("data", "train-snn-deployable", "train-cnn-dvs", "train-cnn-rgb", "export-loihi",
+                  "export-truenorth", "simulate-loihi-davies2018", "simulate-truenorth-merolla2014",
+                  "baseline-cnn-dvs", "report"):
+        assert stage in names
+    assert manifest.versions["torch"].startswith("2.13")
+    assert report.is_file() and (report.parent / "report.html").is_file()
+
+
+def test_report_numbers_come_from_the_run_files(demo_run):
+    out, report = demo_run
+    md = report.read_text()
+    tables = {t["key"]: t for t in json.loads((report.parent / "tables.json").read_text())}
+    assert {"accuracy", "operations", "energy", "layers"} <= set(tables)
+    checked = 0
+    for key in ("accuracy", "energy", "operations"):
+        table = tables[key]
+        headers = table["headers"]
+        src = headers.index("source")
+        for r, c, value in table["numeric"]:
+            row = table["rows"][r]
+            assert row[c] in md
+            path = out / row[src]
+            assert path.is_file(), row
+            if key == "accuracy" and headers[c] == "accuracy" and "float" in row[1]:
+                split = {"in-domain": "test_in", "out-of-domain": "test_out", "all test": "test"}[row[2]]
+                assert value == json.loads(path.read_text())["metrics"][split]["accuracy"]
+                checked += 1
+            if key == "energy" and headers[c] == "energy (uJ)":
+                rec = _record(path, row[0], row[1], row[2])
+                assert value == pytest.approx(rec.energy.value * 1e6)
+                checked += 1
+            if key == "operations" and headers[c] == "synaptic ops":
+                rec = next(CounterRecord.from_dict(i) for i in (lambda p: p if isinstance(p, list) else
+                                                                 p.get("records", [p]))(json.loads(path.read_text()))
+                           if i["target"] == row[0] and i["model"] == row[1])
+                assert value == rec.totals()["synaptic_ops"]
+                checked += 1
+    assert checked >= 10
+    for q in ("Q1", "Q2", "Q3"):
+        assert f"**{q}:" in md
+    assert "Not answered" not in md
+
+
+def test_report_regenerates_without_retraining(demo_run, tmp_path):
+    from toolchain.report.render import write_report
+
+    out, report = demo_run
+    again = write_report(out, tmp_path / "again")
+    assert again.read_text() == report.read_text()
