@@ -87,7 +87,7 @@ def answer_q3(run: RunData) -> Answer:
     ref_e = reference.record.energy
     ref_mem = ref_e.value
     ref_compute = compute_only_j(reference.record) or ref_e.value
-    evidence, cheaper = [], []
+    evidence, cheaper, dearer = [], [], []
     evidence.append(f"CNN-DVS on {reference.record.target}: {fmt(ref_compute * 1e6)} uJ compute only, "
                     f"{fmt(ref_mem * 1e6)} uJ with memory per inference ({ref_e.kind}, {ref_e.source}; "
                     f"{reference.source})")
@@ -95,8 +95,7 @@ def answer_q3(run: RunData) -> Answer:
         rec = r.record
         rate = _spike_rate(rec)
         ratio = ref_mem / rec.energy.value if rec.energy.value > 0 else float("inf")
-        if ratio > 1:
-            cheaper.append(f"{rec.target} ({rec.preset})")
+        (cheaper if ratio > 1 else dearer).append(f"{rec.target} ({rec.preset})")
         # Synaptic energy grows with activity; at `ratio` times today's spike rate the chip would use
         # about as much as the CNN (an upper estimate: neuron updates and static power do not scale).
         break_even = rate * ratio if rate is not None else None
@@ -111,10 +110,18 @@ def answer_q3(run: RunData) -> Answer:
         verdict = ("Yes, in modelled energy: the SNN on every simulated chip uses less energy per inference than "
                    "the CNN-DVS on the CPU baseline with memory traffic counted, at the spike rates measured here.")
     elif cheaper:
-        verdict = ("Depends on the hardware: the SNN is cheaper per inference (modelled) on " + ", ".join(cheaper) +
-                   " but not on the other simulated targets.")
+        verdict = ("Depends on the hardware: the SNN is cheaper per inference (modelled) than the CNN-DVS with memory "
+                   "traffic on " + ", ".join(cheaper) + ", and dearer on " + ", ".join(dearer) + ".")
     else:
         verdict = "No: at the measured spike rates the SNN costs more energy per inference (modelled) on every chip."
+    snn_acc = {r.record.model: r.record.accuracy.get("test") for r in chips}
+    cnn = _trained(run, "cnn-dvs")
+    cnn_acc = cnn.metrics.get("test", {}).get("accuracy") if cnn else None
+    if cnn_acc is not None:
+        accs = ", ".join(f"{m} {fmt(a)}" for m, a in snn_acc.items() if a is not None)
+        chance = cnn.metrics.get("test", {}).get("always_stop_accuracy")
+        verdict += (f" Energy per inference is only half the answer: accuracy on all test samples is {accs} "
+                    f"on the chips against {fmt(cnn_acc)} for the CNN-DVS (always stop: {fmt(chance)}).")
     return Answer(question, verdict, evidence)
 
 

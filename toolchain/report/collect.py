@@ -58,6 +58,24 @@ def _records(payload, where: str) -> list[CounterRecord]:
     return out
 
 
+def _add_joint_test_accuracy(rec: CounterRecord) -> None:
+    """Simulators report test_in and test_out; the joint "test" figure is their pooled count."""
+    metrics = rec.extra.get("metrics") if isinstance(rec.extra, dict) else None
+    if "test" in rec.accuracy or not isinstance(metrics, dict):
+        return
+    parts = [metrics.get(s) for s in ("test_in", "test_out")]
+    if not all(isinstance(p, dict) and "correct" in p and "samples" in p for p in parts):
+        return
+    from toolchain.metrics import wilson_interval
+
+    correct = sum(int(p["correct"]) for p in parts)
+    samples = sum(int(p["samples"]) for p in parts)
+    if samples:
+        rec.accuracy["test"] = correct / samples
+        metrics["test"] = {"accuracy": correct / samples, "accuracy_ci95": list(wilson_interval(correct, samples)),
+                           "correct": correct, "samples": samples}
+
+
 def collect_run(run_dir: str | Path) -> RunData:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -74,7 +92,9 @@ def collect_run(run_dir: str | Path) -> RunData:
     for folder, bucket in (("simulate", run.simulated), ("baseline", run.baselines)):
         for path in sorted(run_dir.glob(f"{folder}/*.json")):
             rel = str(path.relative_to(run_dir))
-            bucket.extend(Record(r, rel) for r in _records(_read_json(path, run_dir), rel))
+            for rec in _records(_read_json(path, run_dir), rel):
+                _add_joint_test_accuracy(rec)
+                bucket.append(Record(rec, rel))
     for path in sorted(run_dir.glob("export/*/export.json")):
         run.exports.append((str(path.relative_to(run_dir)), _read_json(path, run_dir)))
     stats = run_dir / "data" / "stats.json"
