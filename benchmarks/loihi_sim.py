@@ -90,7 +90,7 @@ def main() -> int:
     x = synthetic.random_spikes(1, args.samples, args.timesteps, (2, 144, 128), rate=args.rate)
     with tempfile.TemporaryDirectory() as tmp:
         export.export_target(graph, Path(tmp), {"model": "bench"})
-        net, _ = run.load_export(Path(tmp))
+        net, _ = run.load_export(Path(tmp) / export.NETX_FILE)
         mapping = map_network(net)
         steps = args.timesteps + latency_steps(net)
 

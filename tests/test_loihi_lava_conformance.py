@@ -65,12 +65,18 @@ def test_random_dense_lif_chain_matches_lava(extreme):
         assert np.abs(u_all).max() <= UV_MAX
 
 
-def test_exported_deployable_snn_matches_lava_netx(tmp_path):
+@pytest.mark.parametrize("schedule", [True, False], ids=["bias-onset-schedule", "plain-netx"])
+def test_exported_deployable_snn_matches_lava_netx(tmp_path, schedule):
     graph = synthetic.deployable_graph(3, input_hw=(16, 16), channels=(4, 8), dense=(8, 4), pool_first=True)
     export.export_target(graph, tmp_path, {"model": "conformance"})
     net, _ = run.load_export(tmp_path)
+    assert [layer.bias_onset for layer in net.layers] == [1, 2, 3, 4]
+    if not schedule:                        # the .net file alone, as a lava-dl user runs it
+        net = run.load_export(tmp_path / export.NETX_FILE)[0]
+        assert all(layer.bias_onset == 0 for layer in net.layers)
     x = synthetic.random_spikes(5, 2, 6, (2, 16, 16), rate=0.3)
-    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=6 + latency_steps(net))
+    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=6 + latency_steps(net),
+                            bias_onset=[layer.bias_onset for layer in net.layers])
     _, traces = simulate(net, x.swapaxes(0, 1), record=True)
     spikes_seen = 0
     for k, trace in enumerate(traces):
@@ -97,7 +103,8 @@ def test_torch_deployable_snn_with_avg_pooling_exports_and_matches_lava(tmp_path
     export.export_target(graph, tmp_path, {"model_name": "snn-deployable"})
     net, _ = run.load_export(tmp_path)
     x = synthetic.random_spikes(9, 2, 4, (2, 32, 32), rate=0.3)
-    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=4 + latency_steps(net))
+    ref = lava_ref.run_netx(tmp_path / export.NETX_FILE, x, steps=4 + latency_steps(net),
+                            bias_onset=[layer.bias_onset for layer in net.layers])
     _, traces = simulate(net, x.swapaxes(0, 1), record=True)
     for k, trace in enumerate(traces):
         for key, ours in (("u", trace.u), ("v", trace.v)):

@@ -69,3 +69,26 @@ def test_simulate_errors_are_one_line(export_dir, capsys):
     err = capsys.readouterr().err
     assert "does not exist" in err and "bogus" in err and "do not fit" in err
     assert "Traceback" not in err
+
+
+def test_export_chips_option_limits_the_mapping(tmp_path, capsys):
+    import nir
+
+    n = 130 * 1024                                        # 130 cores of 1,024 neurons: two chips
+    graph = nir.NIRGraph(nodes={"input": nir.Input(input_type={"input": np.array([8])}),
+                                "fc": nir.Affine(weight=np.full((n, 8), 0.5), bias=np.zeros(n)),
+                                "lif": synthetic._lif((n,), 2.0, 1e-3),
+                                "output": nir.Output(output_type={"output": np.array([n])})},
+                         edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")],
+                         metadata={"dt": 1e-3, "timesteps": 2, "vote_size": 1})
+    nir_io.save_graph(graph, tmp_path / "wide.nir")
+    args = ["export", str(tmp_path / "wide.nir"), "--target", "loihi"]
+    capsys.readouterr()
+    assert main(args + ["--chips", "1", "--out", str(tmp_path / "one")]) == 1
+    err = capsys.readouterr().err
+    assert "'fc'" in err and "130 cores" in err and "1 chip(s) hold 128" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "one").exists()
+    assert main(args + ["--chips", "0", "--out", str(tmp_path / "zero")]) == 1
+    assert "--chips must be at least 1, got 0" in capsys.readouterr().err
+    assert main(args + ["--chips", "2", "--out", str(tmp_path / "two")]) == 0
+    assert json.loads((tmp_path / "two" / "mapping.json").read_text())["chips"] == 2

@@ -58,7 +58,7 @@ def mapping_document(net: QNetwork, file_net: QNetwork, mapping: Mapping, metada
     for q, qf, lm, rep in zip(net.layers, file_net.layers, mapping.layers, quant):
         layers.append({"name": q.name, "neuron": q.neuron_name, "kind": q.kind, "netx_layer": qf.name,
                        "input_shape": list(q.input_shape), "output_shape": list(q.output_shape),
-                       "neurons": q.n_out, "synapses": lm.synapses, "cores": lm.cores, "first_core": lm.first_core,
+                       "neurons": q.n_out, "bias_onset": q.bias_onset, "synapses": lm.synapses, "cores": lm.cores, "first_core": lm.first_core,
                        "weights_match_netx": bool(np.array_equal(q.weight * 2.0 ** q.weight_exp,
                                                                  qf.weight * 2.0 ** qf.weight_exp)),
                        "quantization": rep})
@@ -96,7 +96,13 @@ def export_target(graph: nir.NIRGraph, out_dir: Path, info: dict, limits: ChipLi
     net = quantize_graph(graph, limits)
     net_path = write_netx(net, out_dir / NETX_FILE)
     file_net = read_netx(net_path)
-    mapping = map_network(file_net, limits)
+    netx_names = [layer.name for layer in file_net.layers]
+    for layer, q in zip(file_net.layers, net.layers):
+        layer.name, layer.neuron_name = q.name, q.neuron_name     # mapping errors name the NIR node
+    chips = info.get("chips")                     # `snn-deploy export --chips N`; None: limits.max_chips
+    mapping = map_network(file_net, limits, max_chips=int(chips) if chips is not None else None)
+    for layer, name in zip(file_net.layers, netx_names):
+        layer.name = name
     doc = mapping_document(net, file_net, mapping, nir_io.graph_metadata(graph), info)
     _write_text(out_dir / MAPPING_FILE, json.dumps(doc, indent=1))
     _write_text(out_dir / SUMMARY_FILE, summary_text(doc))

@@ -19,6 +19,7 @@ from hw_targets.loihi.layers import QNetwork
 
 LAVA_PINS = "lava-0.10.0-dl-0.6.0"
 RUNNER = Path(__file__).resolve().parents[2] / "tools" / "lava_runner.py"
+SCHEDULE_RUNNER = Path(__file__).resolve().parent / "lava_schedule_runner.py"
 
 
 def lava_venv() -> Path:
@@ -34,12 +35,12 @@ def lava_python() -> Path | None:
     return python if python.is_file() and (lava_venv() / ".complete").is_file() else None
 
 
-def _call(args: list[str], timeout: float) -> None:
+def _call(args: list[str], timeout: float, runner: Path = RUNNER) -> None:
     python = lava_python()
     if python is None:
         raise TargetError(f"Lava venv not found at {lava_venv()}; run `make lava-env`")
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.run([str(python), str(RUNNER), *args], capture_output=True, text=True,
+    proc = subprocess.run([str(python), str(runner), *args], capture_output=True, text=True,
                           timeout=timeout, env=env)
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
@@ -68,15 +69,27 @@ def run_chain(net: QNetwork, inputs: np.ndarray, num_weight_bits: list[int], ste
 
 
 def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None, state: bool = True,
-             timeout: float = 600, last_only: bool = False) -> dict[str, np.ndarray]:
-    """lava-dl netx.hdf5.Network of `net_path` on inputs [N, T, ...]; s{i} (and u{i}, v{i}) [N, steps, n]."""
+             timeout: float = 600, last_only: bool = False,
+             bias_onset: list[int] | None = None) -> dict[str, np.ndarray]:
+    """lava-dl netx.hdf5.Network of `net_path` on inputs [N, T, ...]; s{i} (and u{i}, v{i}) [N, steps, n].
+
+    `bias_onset` (one step per layer, `QLayer.bias_onset`): layer k's bias is switched on at that step
+    (lava_schedule_runner.py); then every layer's state is returned.
+    """
     with tempfile.TemporaryDirectory(prefix="snn-lava-") as tmp:
         spec = {"input": np.asarray(inputs, np.int64)}
         if steps is not None:
             spec["steps"] = np.int64(steps)
+        scheduled = bias_onset is not None and any(int(o) > 0 for o in bias_onset)
+        if scheduled:
+            spec["bias_onset"] = np.asarray(bias_onset, np.int64)
         np.savez(Path(tmp) / "in.npz", **spec)
-        args = ["netx", str(Path(net_path).resolve()), str(Path(tmp) / "in.npz"), str(Path(tmp) / "out.npz")]
-        _call(args + ([] if state else ["--no-state"]) + (["--last-only"] if last_only else []), timeout)
+        files = [str(Path(net_path).resolve()), str(Path(tmp) / "in.npz"), str(Path(tmp) / "out.npz")]
+        if scheduled:
+            _call(files, timeout, SCHEDULE_RUNNER)
+        else:
+            _call(["netx", *files] + ([] if state else ["--no-state"]) + (["--last-only"] if last_only else []),
+                  timeout)
         with np.load(Path(tmp) / "out.npz") as data:
             return {k: data[k] for k in data.files}
 
@@ -117,7 +130,8 @@ def compare_export(export_dir: str | Path, inputs: np.ndarray, timeout: float = 
     net_file = path if path.is_file() else path / "network.net"
     inputs = np.asarray(inputs)
     steps = inputs.shape[1] + latency_steps(net)
-    ref = run_netx(net_file, inputs, steps=steps, state=True, timeout=timeout)
+    ref = run_netx(net_file, inputs, steps=steps, state=True, timeout=timeout,
+                   bias_onset=[layer.bias_onset for layer in net.layers])
     _, traces = simulate(net, inputs.swapaxes(0, 1), record=True)
     layers = []
     for k, (layer, trace) in enumerate(zip(net.layers, traces)):

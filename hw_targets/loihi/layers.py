@@ -37,6 +37,10 @@ class QLayer:
     mantissa_exp: int = 0                  # exponent of the stored 8-bit mantissa (memory, report)
     scale: float = 1.0                     # a_in units per float voltage unit (quantizer's choice)
     info: dict = field(default_factory=dict)
+    # first step at which the bias is added (0 = every step, Lava netx). A layer k steps behind the
+    # input (one synaptic delay per layer) integrates bias alone before its first input arrives;
+    # a schedule that sets bias_mant only from step k on (Lava: bias_mant.set between runs) avoids it.
+    bias_onset: int = 0
 
     @property
     def n_in(self) -> int:

@@ -9,15 +9,22 @@ its p x p block). Exact for kernel == stride pools without padding on inputs div
 
 Neuron mapping (per step dt, NIR's Euler form; Lava: u <- u(1-du/4096) + a_in, v <- v(1-dv/4096) + u + b):
 - LIF:     du = 4095 (u holds only this step's input), dv = 4096 dt/tau,   gain g = dt r / tau
-- CubaLIF: du = 4096 dt/tau_syn,                         dv = 4096 dt/tau_mem, g = dt r w_in / tau_mem
-- IF:      du = 4095, dv = 0, g = r
+- CubaLIF: du = 4096 dt/tau_syn,                         dv = 4096 dt/tau_mem,
+           g = (dt r / tau_mem) (dt w_in / tau_syn) (NIR: tau_syn dI/dt = -I + w_in S, so each step adds
+           dt w_in / tau_syn S to the current, as reference_sim does; Loihi's v then adds this step's u
+           where the reference adds the previous step's current: one step earlier)
+- IF:      du = 4095, dv = 0, g = dt r (NIR IF: v' = v + dt r I, as reference_sim steps it; the
+           exporter writes r = 1/dt for SpikingJelly's IFNode, so g = 1)
 SpikingJelly's LIF (decay_input=False, v_reset=0), exported as tau = tau_sj dt, r = tau_sj, has g = 1
 and dv = 4096 / tau_sj. The weights reach a_in as g W; v_leak adds dt v_leak / tau to the bias.
 
-Scale: one float voltage unit = `scale` a_in units (vth = v_threshold * scale). It is the largest
-value that keeps (1) the dense mantissas within 8 bits with exponent 0 (netx files have no weight
-exponent field; conv layers may use a positive exponent), (2) vth <= 2^14, leaving v 3 bits of
-headroom below its 24-bit clip, (3) the worst-case |a_in| below 2^17, so u (= a_in << 6) cannot wrap.
+Scale: one float voltage unit = `scale` a_in units (vth = v_threshold * scale). The largest |w| of a
+layer maps onto the largest mantissa (254) at the largest scale that keeps (1) the dense mantissas
+within 8 bits with exponent 0 (netx files have no weight exponent field; conv layers may use a
+positive exponent), (2) vth <= 2^14, leaving v 3 bits of headroom below its 24-bit clip, (3) the
+worst-case |a_in| below 2^17, so u (= a_in << 6) cannot wrap, (4) every bias mantissa within 13 bits.
+Weights, threshold and bias are rounded to nearest.
+Bias onset: layer k's bias starts at chip step k + 1, with its first input (`QLayer.bias_onset`).
 Mantissas are even values in [-256, 254]: Lava's mixed-sign truncation with num_weight_bits = 8.
 """
 
@@ -96,7 +103,7 @@ def neuron_parameters(name: str, node: nir.NIRNode, dt: float) -> tuple[int, int
         raise TargetError(f"node {name!r} ({kind}): v_threshold must be > 0, got {v_th}")
     r = _uniform(name, "r", node.r)
     if kind == "IF":
-        return 4095, 0, r, 0.0, v_th
+        return 4095, 0, dt * r, 0.0, v_th
     if kind == "LIF":
         tau = _uniform(name, "tau", node.tau)
         leak = _uniform(name, "v_leak", node.v_leak)
@@ -106,8 +113,9 @@ def neuron_parameters(name: str, node: nir.NIRNode, dt: float) -> tuple[int, int
     tau_syn = _uniform(name, "tau_syn", node.tau_syn)
     w_in = _uniform(name, "w_in", node.w_in)
     leak = _uniform(name, "v_leak", node.v_leak)
-    ratio = dt / tau_mem
-    return _decay(name, "tau_syn", dt / tau_syn), _decay(name, "tau_mem", ratio), ratio * r * w_in, ratio * leak, v_th
+    ratio, syn_ratio = dt / tau_mem, dt / tau_syn
+    return (_decay(name, "tau_syn", syn_ratio), _decay(name, "tau_mem", ratio), ratio * r * syn_ratio * w_in,
+            ratio * leak, v_th)
 
 
 def _fold_pool_into_conv(name, weight, stride, padding, dilation, pool):
@@ -244,18 +252,22 @@ def quantize_layer(layer: FloatLayer, limits: ChipLimits = LIMITS) -> QLayer:
     w = layer.weight
     w_abs = float(np.abs(w).max()) if w.size else 0.0
     worst = _worst_input(layer) + float(np.abs(layer.bias).max(initial=0.0))
-    cap = min(VTH_MAX_HEADROOM / layer.v_threshold, (A_IN_NO_WRAP - 1) / worst if worst > 0 else np.inf)
+    b_lim = 2 ** (limits.bias_mant_bits - 1)
+    b_abs = float(np.abs(layer.bias).max(initial=0.0))
+    cap = min(VTH_MAX_HEADROOM / layer.v_threshold, (A_IN_NO_WRAP - 1) / worst if worst > 0 else np.inf,
+              (b_lim - 1) / b_abs if b_abs > 0 else np.inf)     # a clipped bias is a large error
     if w_abs == 0:
         scale, exp = cap, 0
     elif layer.kind == "dense" or cap * w_abs <= m_max:
         scale, exp = min(cap, m_max / w_abs), 0
     else:
-        exp = int(np.ceil(np.log2(cap * w_abs / m_max)))
+        # The largest exponent whose full mantissa range still fits under the cap: max |w| -> m_max.
+        # (Rounding the exponent up instead would leave up to one bit of the mantissa unused.)
+        exp = int(np.floor(np.log2(cap * w_abs / m_max)))
         exp = min(exp, limits.weight_exp_max)
         scale = min(cap, m_max * 2 ** exp / w_abs)
     mant = np.clip(step * np.round(w * scale / 2 ** exp / step), m_min, m_max).astype(np.int64)
     vth = int(np.clip(round(layer.v_threshold * scale), 1, 2 ** limits.vth_bits - 1))
-    b_lim = 2 ** (limits.bias_mant_bits - 1)
     bias_f = layer.bias * scale
     bias = np.clip(np.round(bias_f), -b_lim, b_lim - 1).astype(np.int64)
     w_q = mant.astype(np.float64) * 2 ** exp / scale
@@ -282,8 +294,13 @@ def quantize_layer(layer: FloatLayer, limits: ChipLimits = LIMITS) -> QLayer:
 def quantize_graph(graph: nir.NIRGraph, limits: ChipLimits = LIMITS) -> QNetwork:
     """The integer network for `graph`; TargetError naming a node the chip cannot run."""
     layers, input_shape, meta = float_layers(graph)
-    return QNetwork(layers=[quantize_layer(layer, limits) for layer in layers],
-                    input_shape=input_shape, metadata=meta)
+    qlayers = [quantize_layer(layer, limits) for layer in layers]
+    # Layer k receives input step 0 at chip step k + 1 (one synaptic delay per layer). Its bias starts
+    # then too: a bias from step 0 would integrate alone for k + 1 steps (and, with IF's dv = 0, stay
+    # in v), which the float graph never does.
+    for k, q in enumerate(qlayers):
+        q.bias_onset = k + 1
+    return QNetwork(layers=qlayers, input_shape=input_shape, metadata=meta)
 
 
 def quantization_report(net: QNetwork) -> list[dict]:

@@ -38,6 +38,7 @@ def load_export(path: Path) -> tuple[QNetwork, dict]:
         if len(names) == len(net.layers):
             for layer, entry in zip(net.layers, names):
                 layer.name, layer.neuron_name = entry["name"], entry["neuron"]
+                layer.bias_onset = int(entry.get("bias_onset", 0))
     net.metadata.update(doc.get("metadata", {}))
     return net, doc
 

@@ -7,6 +7,9 @@ Per timestep and layer, as Lava's PyLifModelBitAcc / PyDenseModelBitAcc / PyConv
 2. u = sign(u (4096 - du - 1)) (|u (4096 - du - 1)| >> 12) + (a_in << 6), wrapped once into 24 bits
    (x > 2^23 -> x - 2^24; x <= -2^23 -> x + 2^24, Lava's exact rule);
 3. v = sign(v (4096 - dv)) (|v (4096 - dv)| >> 12) + u + (bias_mant << bias_exp), clipped to +-(2^23 - 1);
+   the bias from step `layer.bias_onset` on (0 for a plain netx file; an export directory starts layer
+   k's bias with its first input, at step k + 1, a schedule Lava runs by setting bias_mant between
+   steps: hw_targets/loihi/lava_schedule_runner.py);
 4. spike where v > vth << 6, then v = 0 there (u is kept).
 Because synapses are linear and the graph feeds forward, each layer's synaptic input for all
 timesteps is one batched matrix product over [T * N] rows (float32 BLAS while every partial sum is
@@ -178,11 +181,15 @@ def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_ac
     # u = a_in << 6 when du = 4095: it can only wrap if some |a_in| << 6 reaches 2^23
     may_wrap = bool(fu) or (a_max << 6) >= UV_MAX
     spikes = np.zeros((steps, n, width), bool)
-    active = np.zeros((steps, n, width), bool) if count_active and not has_bias else None
+    onset = layer.bias_onset if has_bias else steps
+    # a bias makes every compartment update each step from its onset on
+    active = np.zeros((steps, n, width), bool) if count_active else None
+    if active is not None and has_bias:
+        active[onset:] = True
     trace = NeuronTrace(np.zeros(a_in.shape, np.int64), np.zeros(a_in.shape, np.int64)) if record else None
     for t in range(steps):
         a = a_in[t]
-        if active is not None:
+        if active is not None and t < onset:
             active[t] = (a != 0) | (u != 0) | (v != 0)
         x = a << 6
         if not int32_safe:                            # Lava adds in int32: emulate its overflow
@@ -194,7 +201,7 @@ def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_ac
         u = x
         v = _decay(v, fv)
         v += u
-        if has_bias:
+        if t >= onset:
             v += bias
         # Lava clips v to +-(2^23 - 1) before the threshold test. The upper clip cannot change a result:
         # any v above it exceeds vth << 6 <= 2^23 - 64, spikes and is reset to 0. So only the lower one.
@@ -205,8 +212,6 @@ def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_ac
         if record:
             trace.u[t] = u
             trace.v[t] = v
-    if count_active and has_bias:
-        active = np.ones((steps, n, width), bool)      # a bias makes every compartment update each step
     return spikes, active, trace
 
 

@@ -40,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
     p.add_argument("--dt", type=float, default=None,
                    help="seconds per timestep written into the NIR graph (checkpoints only; default 1e-3)")
+    p.add_argument("--chips", type=int, default=None,
+                   help="chips the target may use (loihi, truenorth); a network that needs more is an error")
     p.set_defaults(func=run)
 
 
@@ -107,16 +109,20 @@ def summary_text(info: dict, summary: dict) -> str:
 
 
 def export(source: str | Path, target: str, out: str | Path, force: bool = False,
-           dt: float | None = None) -> dict:
+           dt: float | None = None, chips: int | None = None) -> dict:
     """Build the export directory `out`; return the content of export.json."""
     from hw_targets.nir_io import graph_summary, save_graph
     from toolchain.export_dir import atomic_directory, check_target
 
     out = Path(out)
+    if chips is not None and chips < 1:
+        raise ToolchainError(f"--chips must be at least 1, got {chips}")
     check_target(out, force)                     # fail before any work
     exporter = load_target_exporter(target)
     graph, info = resolve_source(source, dt)
     info = dict(info, target=target)
+    if chips is not None:
+        info["chips"] = chips                    # read by the target exporter
     summary = graph_summary(graph)
     with atomic_directory(out, force) as tmp:
         save_graph(graph, tmp / "graph.nir")
@@ -142,7 +148,7 @@ def _json_default(value):
 
 
 def run(args: argparse.Namespace) -> int:
-    record = export(args.source, args.target, args.out, force=args.force, dt=args.dt)
+    record = export(args.source, args.target, args.out, force=args.force, dt=args.dt, chips=args.chips)
     print(summary_text(record, record["summary"]), end="")
     target_summary = record.get("target_summary")
     if isinstance(target_summary, dict) and target_summary:

@@ -3,7 +3,8 @@
     .venv/bin/python tests/golden/loihi/regenerate.py
 
 Writes graph.nir (a small random deployable SNN with a folded sum pool), input.npz (spikes
-[N, T, 2, H, W]), expected.npz (Lava's spikes per layer s{i} [N, T + L, n] from netx fixed_pt) and
+[N, T, 2, H, W]), expected.npz (Lava's spikes per layer s{i} [N, T + L, n] from netx fixed_pt, with
+the export's bias-onset schedule) and
 counters.json (our counter record of the same run, which tests/test_loihi_golden.py compares).
 """
 
@@ -35,7 +36,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         export.export_target(nir_io.load_graph(HERE / "graph.nir"), Path(tmp), {"model": "golden"})
         net, _ = run.load_export(Path(tmp))
-        ref = lava_ref.run_netx(Path(tmp) / export.NETX_FILE, spikes, steps=T + latency_steps(net), state=False)
+        ref = lava_ref.run_netx(Path(tmp) / export.NETX_FILE, spikes, steps=T + latency_steps(net), state=False,
+                                bias_onset=[layer.bias_onset for layer in net.layers])
         np.savez_compressed(HERE / "expected.npz", **{k: v.astype(np.uint8) for k, v in ref.items() if k[0] == "s" and k[1:].isdigit()})
         record, _ = run.simulate_dir(Path(tmp), spikes, labels, "davies2018")
     record.write_json(HERE / "counters.json")
