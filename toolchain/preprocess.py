@@ -6,6 +6,7 @@ a `data_config` dict that travels inside the checkpoint:
 
     {"source": "carla-seed" | path, "crop": "right-half" | "none", "downsample": k,
      "bins_per_observation": b, "timesteps": 2 * b, "encoding": "counts" | "binary" | "rgb",
+     "binary_threshold": theta,
      "modality": "dvs" | "rgb", "height": h, "width": w}
 
 Layouts: DVS input float32 [N, T, 2, h, w] (channel 0 ON, 1 OFF; the first observation's bins
@@ -25,7 +26,7 @@ DVS_ENCODINGS: tuple[str, ...] = ("counts", "binary")
 
 def make_data_config(source: str, sensor_height: int, sensor_width: int, modality: str = "dvs",
                      crop: str = "right-half", downsample: int = 2, bins_per_observation: int = 1,
-                     encoding: str = "counts") -> dict:
+                     encoding: str = "counts", binary_threshold: float = 0.5) -> dict:
     """A validated data_config; the input size follows from the sensor size, crop and downsample."""
     if modality not in ("dvs", "rgb"):
         raise ToolchainError(f"unknown modality {modality!r}; choose dvs or rgb")
@@ -39,6 +40,8 @@ def make_data_config(source: str, sensor_height: int, sensor_width: int, modalit
         encoding, bins_per_observation = "rgb", 1
     elif encoding not in DVS_ENCODINGS:
         raise ToolchainError(f"unknown DVS encoding {encoding!r}; choose one of {', '.join(DVS_ENCODINGS)}")
+    if not binary_threshold > 0:
+        raise ToolchainError(f"binary threshold must be > 0 events per pixel, got {binary_threshold}")
     cropped_width = sensor_width // 2 if crop == "right-half" else sensor_width
     height, width = sensor_height // int(downsample), cropped_width // int(downsample)
     if height < 1 or width < 1:
@@ -46,6 +49,7 @@ def make_data_config(source: str, sensor_height: int, sensor_width: int, modalit
     return {"source": str(source), "modality": modality, "crop": crop, "downsample": int(downsample),
             "bins_per_observation": int(bins_per_observation),
             "timesteps": 2 * int(bins_per_observation), "encoding": encoding,
+            "binary_threshold": float(binary_threshold),
             "sensor_height": int(sensor_height), "sensor_width": int(sensor_width),
             "height": int(height), "width": int(width)}
 
@@ -65,11 +69,16 @@ def crop_and_pool(images: np.ndarray, crop: str, factor: int) -> np.ndarray:
     return blocks.mean(axis=(-3, -1), dtype=np.float32)
 
 
-def encode_dvs(pooled: np.ndarray, encoding: str) -> np.ndarray:
-    """"counts": pooled event counts per pixel; "binary": 1 where any event fell in the block
-    (spikes a chip can take as input)."""
+def encode_dvs(pooled: np.ndarray, encoding: str, binary_threshold: float = 0.5) -> np.ndarray:
+    """"counts": mean event count per pixel of each pooled block; "binary": a spike (1) where that
+    mean reaches `binary_threshold`, input a chip can take as spikes.
+
+    Why a threshold and not "any event": after 4x pooling of CARLA frames, "any event" marks every
+    block that one scattered noise event touched, and a lamp switching on (a solid blob, mean 1.0)
+    looks like noise (mean 1/16); measured, snn-deployable on such input stayed at always-stop.
+    """
     if encoding == "binary":
-        return (pooled > 0).astype(np.float32)
+        return (pooled >= binary_threshold).astype(np.float32)
     return pooled.astype(np.float32, copy=False)
 
 
@@ -81,20 +90,58 @@ def _check_sensor(data, data_config: dict) -> None:
             f"{expected[0]}x{expected[1]} sensor frames ({data_config['source']})")
 
 
+def pooled_event_frames(events: np.ndarray, t_start: int, t_end: int, bins: int, sensor_height: int,
+                        sensor_width: int, crop: str, factor: int) -> np.ndarray:
+    """One observation's events straight to cropped, average-pooled counts: float32 [bins, 2, h, w].
+
+    Equal to crop_and_pool(binned_event_frames(...)), but never builds the full-resolution frame,
+    so that a split of thousands of samples fits in memory. Bins split [t_start, t_end] evenly;
+    events on the last edge belong to the last bin.
+    """
+    x0 = sensor_width // 2 if crop == "right-half" else 0
+    h, w = sensor_height // factor, (sensor_width - x0) // factor
+    span = max(int(t_end) - int(t_start), 1)
+    x = events["x"].astype(np.intp) - x0
+    y = events["y"].astype(np.intp)
+    t = events["t"]
+    keep = (t >= t_start) & (t <= t_end) & (x >= 0) & (x < w * factor) & (y < h * factor)
+    x, y, t, p = x[keep] // factor, y[keep] // factor, t[keep], events["p"][keep]
+    b = np.minimum(((t - t_start) * bins) // span, bins - 1).astype(np.intp)
+    flat = ((b * 2 + (p < 0)) * h + y) * w + x
+    counts = np.bincount(flat, minlength=bins * 2 * h * w).reshape(bins, 2, h, w)
+    return (counts / float(factor * factor)).astype(np.float32)
+
+
 def prepare_dvs(data, split: str, data_config: dict) -> np.ndarray:
-    """Event frames of a split as network input: float32 [N, T, 2, h, w]."""
+    """Event frames of a split as network input: float32 [N, T, 2, h, w].
+
+    Sources with timestamps are binned sample by sample at the pooled size (memory of one
+    sample's events); frame-only sources (CARLA seed) go through their event_frames.
+    """
     _check_sensor(data, data_config)
-    frames = data.event_frames(split, data_config["bins_per_observation"])   # [N, T, 2, H, W]
-    pooled = crop_and_pool(frames, data_config["crop"], data_config["downsample"])
-    return encode_dvs(pooled, data_config["encoding"])
+    bins, crop, factor = data_config["bins_per_observation"], data_config["crop"], data_config["downsample"]
+    threshold = data_config.get("binary_threshold", 0.5)
+    if not data.has_timestamps:
+        frames = data.event_frames(split, bins)                                # [N, T, 2, H, W]
+        return encode_dvs(crop_and_pool(frames, crop, factor), data_config["encoding"], threshold)
+    n = data.num_samples(split, "dvs")
+    out = np.zeros((n, 2 * bins, 2, data_config["height"], data_config["width"]), np.float32)
+    for i in range(n):
+        windows = data.observation_windows(split, i)
+        for k, events in enumerate(data.events(split, i)):
+            out[i, k * bins:(k + 1) * bins] = pooled_event_frames(
+                events, int(windows[k, 0]), int(windows[k, 1]), bins, data.height, data.width, crop, factor)
+    return encode_dvs(out, data_config["encoding"], threshold)
 
 
 def prepare_rgb(data, split: str, data_config: dict) -> np.ndarray:
     """RGB frames of a split as network input: float32 [N, 2, 3, h, w] in [0, 1]."""
     _check_sensor(data, data_config)
     frames = data.rgb_frames(split)                                            # uint8 [N, 2, H, W, 3]
-    channels_first = np.moveaxis(frames, -1, 2).astype(np.float32) / 255.0    # [N, 2, 3, H, W]
-    return crop_and_pool(channels_first, data_config["crop"], data_config["downsample"])
+    pooled = [crop_and_pool(np.moveaxis(chunk, -1, 2).astype(np.float32) / 255.0,   # [n, 2, 3, H, W]
+                            data_config["crop"], data_config["downsample"])
+              for chunk in np.array_split(frames, max(1, len(frames) // 128))]    # bounded float memory
+    return np.concatenate(pooled) if pooled else np.zeros((0, 2, 3, data_config["height"], data_config["width"]), np.float32)
 
 
 def prepare_split(data, split: str, data_config: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -111,7 +158,7 @@ def open_data(spec: str):
 
 
 def data_config_for(data, source: str, model_name: str, downsample: int = 2, timesteps: int = 2,
-                    encoding: str | None = None, crop: str = "right-half") -> dict:
+                    encoding: str | None = None, crop: str = "right-half", binary_threshold: float = 0.5) -> dict:
     """The data_config a model trains on: RGB for cnn-rgb, DVS otherwise.
 
     timesteps T = 2 * bins per observation (so it must be even); encoding defaults to "binary"
@@ -125,4 +172,5 @@ def data_config_for(data, source: str, model_name: str, downsample: int = 2, tim
     if modality == "rgb" and timesteps != 2:
         raise ToolchainError(f"cnn-rgb takes the two RGB frames only; timesteps must be 2, got {timesteps}")
     return make_data_config(source, data.height, data.width, modality=modality, crop=crop,
-                            downsample=downsample, bins_per_observation=timesteps // 2, encoding=encoding)
+                            downsample=downsample, bins_per_observation=timesteps // 2, encoding=encoding,
+                            binary_threshold=binary_threshold)

@@ -28,7 +28,7 @@ from toolchain.augment import random_crop_resize
 from toolchain.checkpoint import Checkpoint, atomic_write, save_checkpoint
 from toolchain.errors import ToolchainError
 from toolchain.evaluate import EVAL_SPLITS, evaluate_prepared, predict, prepare_all
-from toolchain.metrics import accuracy
+from toolchain.metrics import accuracy, roc_auc
 from toolchain.models import build_model, model_kind
 from toolchain.plots import plot_curves
 
@@ -53,23 +53,67 @@ def complete_model_config(model_name: str, model_config: dict, sample_shape: tup
     return config
 
 
+def switch_off_dropout(model: torch.nn.Module) -> None:
+    """Eval mode for dropout layers only (torch's and SpikingJelly's, which is no nn.Dropout)."""
+    for module in model.modules():
+        if "Dropout" in type(module).__name__:
+            module.eval()
+
+
+@torch.no_grad()
+def recompute_bn_statistics(model: torch.nn.Module, inputs: np.ndarray, batch_size: int) -> None:
+    """Replace every BatchNorm's running mean (and variance) by their average over `inputs`.
+
+    Why: on sparse DVS frames the first conv's output variance is ~1e-4, while BN's running_var
+    starts at 1 and, with momentum 0.1 and 5 batches an epoch (60 samples / 12), needs ~15 epochs to
+    come down. Until then eval mode divides by a variance ~100x too large; for a spiking net that
+    silences the first layer and with it every output neuron, so each sample gets the same (tied)
+    rates and the decision is always "stop". Dropout is off and weights are untouched here.
+    """
+    norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not norms:
+        return
+    was_training = model.training
+    momenta = [m.momentum for m in norms]
+    model.train()
+    switch_off_dropout(model)
+    for m in norms:
+        m.reset_running_stats()
+    seen = 0
+    for start in range(0, len(inputs), batch_size):
+        batch = np.ascontiguousarray(inputs[start:start + batch_size])
+        for m in norms:              # running average weighted by samples: exact mean over `inputs`
+            m.momentum = len(batch) / (seen + len(batch))
+        model(torch.from_numpy(batch))
+        seen += len(batch)
+    for m, momentum in zip(norms, momenta):
+        m.momentum = momentum
+    model.train(was_training)
+
+
 def loss_fn(kind: str, outputs: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     if kind == "spiking":
         return F.mse_loss(outputs, F.one_hot(labels, 2).to(outputs.dtype))
     return F.binary_cross_entropy_with_logits(outputs, labels.to(outputs.dtype))
 
 
-def epoch_accuracies(model: torch.nn.Module, prepared: dict, batch_size: int) -> dict:
-    accs, joined_true, joined_pred = {}, [], []
+def epoch_scores(model: torch.nn.Module, prepared: dict, batch_size: int) -> tuple[dict, dict]:
+    """Eval-mode (accuracy, ROC AUC) per split, plus "test" = test_in and test_out together.
+
+    AUC is kept per epoch because a rate-coded net can rank drive above stop long before any
+    drive rate crosses the decision rule, which accuracy alone would hide.
+    """
+    accs, aucs, joined = {}, {}, {"y": [], "pred": [], "score": []}
     for split, (x, y) in prepared.items():
-        pred, _ = predict(model, x, batch_size)
-        accs[split] = accuracy(y, pred)
+        pred, score = predict(model, x, batch_size)
+        accs[split], aucs[split] = accuracy(y, pred), roc_auc(y, score)
         if split in ("test_in", "test_out"):
-            joined_true.append(y)
-            joined_pred.append(pred)
-    if len(joined_true) == 2:
-        accs["test"] = accuracy(np.concatenate(joined_true), np.concatenate(joined_pred))
-    return accs
+            for key, value in zip(("y", "pred", "score"), (y, pred, score)):
+                joined[key].append(value)
+    if len(joined["y"]) == 2:
+        y, pred, score = (np.concatenate(joined[k]) for k in ("y", "pred", "score"))
+        accs["test"], aucs["test"] = accuracy(y, pred), roc_auc(y, score)
+    return accs, aucs
 
 
 def json_safe(value):
@@ -93,7 +137,8 @@ def write_json(path: Path, payload: dict) -> None:
 def train_model(model_name: str, data, data_config: dict, model_config: dict, epochs: int, seed: int,
                 out_dir: str | Path, *, batch_size: int = 12, lr: float = 1e-3, augment: bool = True,
                 augment_min_scale: float = 0.8, progress: bool = True, num_threads: int | None = None,
-                prepared: dict | None = None, eval_batch_size: int = 32) -> Path:
+                prepared: dict | None = None, eval_batch_size: int = 32, calibrate: bool = True,
+                precise_bn: bool = True) -> Path:
     """Train `model_name` on `data` (a dvs_sim TrafficLightData) and return the checkpoint path.
 
     data_config: from toolchain.preprocess.make_data_config (its modality must suit the model:
@@ -101,6 +146,11 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     vote_size, readout, plif, ...); the input geometry is filled in from the data.
     prepared: optional {split: (inputs [N, T, C, H, W], labels [N])} already made with
     data_config, so that several runs share one preparation.
+    calibrate: spiking models only: scale the weight layers that feed LIF neurons without a BN
+    so that their output on the first training batch has std 1 (the threshold); see
+    toolchain.models.snn.calibrate_input_scale.
+    precise_bn: before each evaluation, set the BN running statistics to their exact values on the
+    (un-augmented) training inputs; see recompute_bn_statistics.
     """
     kind = model_kind(model_name)
     wants = "rgb" if model_name == "cnn-rgb" else "dvs"
@@ -121,8 +171,12 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     seed_everything(seed)
     config = complete_model_config(model_name, model_config, x_train.shape[1:])
     model = build_model(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     order_rng = np.random.default_rng(seed)
+    if calibrate and kind == "spiking" and hasattr(model, "net"):
+        from toolchain.models.snn import calibrate_input_scale
+        first = np.sort(np.random.default_rng(seed).permutation(len(x_train))[:max(batch_size, 32)])
+        calibrate_input_scale(model, torch.from_numpy(x_train[first]))
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     augment_rng = torch.Generator().manual_seed(seed + 1)
     binary_input = data_config.get("encoding") == "binary"
 
@@ -150,8 +204,10 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
                 losses.append(float(loss.detach()))
                 bar.update(1)
             train_seconds = time.perf_counter() - started
-            accs = epoch_accuracies(model, prepared, eval_batch_size)
-            history.append({"epoch": epoch, "loss": float(np.mean(losses)), "accuracy": accs,
+            if precise_bn:
+                recompute_bn_statistics(model, x_train, eval_batch_size)
+            accs, aucs = epoch_scores(model, prepared, eval_batch_size)
+            history.append({"epoch": epoch, "loss": float(np.mean(losses)), "accuracy": accs, "auc": json_safe(aucs),
                             "train_seconds_measured": train_seconds})
             bar.set_postfix(epoch=epoch, loss=f"{np.mean(losses):.4f}", train=f"{accs['train']:.3f}",
                             test=f"{accs.get('test', float('nan')):.3f}")
@@ -162,6 +218,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     train_config = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "optimizer": "adam",
                     "augment": augment, "augment_min_scale": augment_min_scale,
                     "loss": "mse-rate" if kind == "spiking" else "bce",
+                    "calibrate": bool(calibrate and kind == "spiking"), "precise_bn": bool(precise_bn),
                     "num_threads": torch.get_num_threads()}
     checkpoint = Checkpoint(model_name=model_name, model_config=config, data_config=dict(data_config),
                             seed=int(seed), state_dict={k: v.detach().clone() for k, v in model.state_dict().items()},

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-MODEL_CHOICES = ("snn", "snn-deployable", "cnn-dvs", "cnn-rgb")
 
 
 def register(subparsers) -> None:
@@ -28,6 +27,8 @@ def register(subparsers) -> None:
                    help="average-pooling factor after cropping the right half (2: 512x288 -> 144x128)")
     p.add_argument("--encoding", choices=("counts", "binary"), default=None,
                    help="DVS input: event counts, or binary spikes (default: binary for snn-* variants, else counts)")
+    p.add_argument("--binary-threshold", type=float, default=0.5,
+                   help="binary encoding: spike where the pooled block's mean events per pixel reach this")
     p.add_argument("--channels", type=int, default=64, help="conv channels per block")
     p.add_argument("--hidden", type=int, default=512, help="width of the first linear layer")
     p.add_argument("--vote-size", type=int, default=10, help="spiking models: output neurons per class")
@@ -39,6 +40,10 @@ def register(subparsers) -> None:
     p.add_argument("--pooling", choices=("stride", "avgpool"), default="stride",
                    help="snn-deployable: stride-2 convolutions or AvgPool2d(2)")
     p.add_argument("--no-augment", action="store_true", help="switch off random crop-and-resize")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="spiking models: keep PyTorch's default init (the linear head then starts silent)")
+    p.add_argument("--no-precise-bn", action="store_true",
+                   help="evaluate with BN's momentum running statistics instead of exact train-set ones")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run)
 
@@ -66,10 +71,12 @@ def run(args: argparse.Namespace) -> int:
     model_config = model_config_from_args(args)
     data = open_data(args.data)
     data_config = data_config_for(data, args.data, args.model, downsample=args.downsample,
-                                  timesteps=args.timesteps, encoding=args.encoding)
+                                  timesteps=args.timesteps, encoding=args.encoding,
+                                  binary_threshold=args.binary_threshold)
     path = train_model(args.model, data, data_config, model_config, args.epochs, args.seed, args.out,
                        batch_size=args.batch_size, lr=args.lr, augment=not args.no_augment,
-                       num_threads=args.threads)
+                       num_threads=args.threads, calibrate=not args.no_calibrate,
+                       precise_bn=not args.no_precise_bn)
     checkpoint = load_checkpoint(path)
     print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)")
     out = path.parent

@@ -19,6 +19,7 @@ from __future__ import annotations
 import torch
 from spikingjelly.activation_based import functional, layer, neuron, surrogate
 from torch import nn
+from torch.nn.utils import parametrize
 
 from toolchain.errors import ToolchainError
 from toolchain.models import register
@@ -40,6 +41,7 @@ SNN_DEFAULTS: dict = {
     "surrogate_alpha": 2.0,  # ATan surrogate g'(x) = alpha / (2 (1 + (pi/2 alpha x)^2))
     "detach_reset": True,
     "dropout": 0.5,
+    "bn_bias_init": 0.0,     # initial BN shift: H ~ N(bias, 1) at init, so the share of neurons above threshold
 }
 
 DEPLOYABLE_DEFAULTS: dict = dict(SNN_DEFAULTS, decay_input=False, pooling="stride", linear_bias=True)
@@ -48,8 +50,10 @@ DEPLOYABLE_DEFAULTS: dict = dict(SNN_DEFAULTS, decay_input=False, pooling="strid
 def vote_rates(spikes: torch.Tensor, vote_size: int, readout: str = "all") -> torch.Tensor:
     """Class firing rates [N, 2] from output spikes [T, N, 2 * vote_size]."""
     chosen = spikes if readout == "all" else spikes[-1:]
-    per_neuron = chosen.mean(0)                                # [N, 2 * vote_size]
-    return per_neuron.view(per_neuron.shape[0], NUM_CLASSES, vote_size).mean(-1)
+    # Sum integer counts first, divide once: equal counts then give equal rates exactly, so the
+    # decision (and its tie rule) agrees with the integer readout every hardware target uses.
+    counts = chosen.sum(0).view(chosen.shape[1], NUM_CLASSES, vote_size).sum(-1)
+    return counts / (chosen.shape[0] * vote_size)
 
 
 class SpikingVoteClassifier(nn.Module):
@@ -115,6 +119,9 @@ def _flat_features(body: list[nn.Module], in_channels: int, height: int, width: 
 def _build(config: dict, body: list[nn.Module], linear_bias: bool) -> SpikingVoteClassifier:
     flat = _flat_features(body, config["in_channels"], config["height"], config["width"])
     net = nn.Sequential(*body, *_head(config, flat, linear_bias))
+    for module in net:
+        if isinstance(module, nn.BatchNorm2d):
+            nn.init.constant_(module.bias, config["bn_bias_init"])
     return SpikingVoteClassifier(net, config["vote_size"], config["readout"])
 
 
@@ -150,3 +157,54 @@ def build_snn_deployable(model_config: dict) -> SpikingVoteClassifier:
                      layer.BatchNorm2d(config["channels"]), _neuron(config), layer.AvgPool2d(2)]
         c_in = config["channels"]
     return _build(config, body, linear_bias=config["linear_bias"])
+
+
+def _feeds_neuron_directly(net: nn.Sequential, index: int) -> bool:
+    """True for a weight layer whose output reaches a spiking neuron without a BatchNorm between."""
+    for follower in list(net)[index + 1:]:
+        if isinstance(follower, neuron.BaseNode):
+            return True
+        if isinstance(follower, (nn.BatchNorm1d, nn.BatchNorm2d, layer.BatchNorm1d, layer.BatchNorm2d)):
+            return False
+        if isinstance(follower, (nn.Linear, nn.Conv2d)):
+            return False
+    return False
+
+
+@torch.no_grad()
+def calibrate_input_scale(model: nn.Module, batch: torch.Tensor, target_std: float = 1.0) -> list[float]:
+    """Data-dependent init: rescale each weight layer that feeds a LIF layer directly (no BN between)
+    so that its output on `batch` ([N, T, C, H, W]) has standard deviation `target_std` (the threshold).
+
+    Without it the linear head of these nets starts silent: sparse spikes times PyTorch's default
+    U(+-1/sqrt(fan_in)) weights give potentials far below threshold 1, no output neuron fires, the
+    rate loss sits at exactly 0.5 and only the surrogate's tail carries gradient. Layers behind a BN
+    are left alone (BN already normalises them). Returns the factors applied, in layer order.
+    """
+    net = model.net
+    was_training = model.training
+    model.train()
+    for module in net.modules():
+        if "Dropout" in type(module).__name__:      # SpikingJelly's Dropout is no nn.Dropout
+            module.eval()
+    functional.reset_net(net)
+    x = batch.transpose(0, 1).contiguous()
+    factors = []
+    for index, module in enumerate(net):
+        out = module(x)
+        if isinstance(module, (nn.Linear, nn.Conv2d)) and _feeds_neuron_directly(net, index):
+            std = float(out.std())
+            factor = target_std / std if std > 0 else 1.0
+            if parametrize.is_parametrized(module, "weight"):
+                # e.g. masked or ternary weights: scale the stored original (a no-op for scale-free codes)
+                module.parametrizations.weight.original.mul_(factor)
+            else:
+                module.weight.mul_(factor)
+            if module.bias is not None:
+                module.bias.mul_(factor)
+            factors.append(factor)
+            out = module(x)
+        x = out
+    functional.reset_net(net)
+    model.train(was_training)
+    return factors

@@ -1,0 +1,180 @@
+"""The closing-note table: every model x several seeds on one data set, mean and spread.
+
+    python examples/run_table.py --data carla-seed --seeds 0 1 2 --epochs 30 --downsample 4 \
+        --out examples/results/carla_seed
+
+Trains each (model, seed) with toolchain.train.train_model into OUT/<model>/seed<k>/ and skips
+runs whose metrics.json already exists, so an interrupted table resumes where it stopped.
+Writes OUT/table.json (every run's final eval-mode metrics plus the aggregates) and
+OUT/table.md (mean +- sample standard deviation over seeds, with the always-stop baseline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+MODELS = ("snn", "snn-deployable", "cnn-dvs", "cnn-rgb")
+SPLITS = ("test_in", "test_out", "test")
+SPLIT_TITLES = {"test_in": "in-domain", "test_out": "out-of-domain", "test": "all test"}
+METRICS = ("accuracy", "f1", "auc")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", default="carla-seed", help="'carla-seed' or an emulated data set file")
+    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--models", nargs="+", default=list(MODELS))
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--downsample", type=int, default=4)
+    p.add_argument("--timesteps", type=int, default=2)
+    p.add_argument("--channels", type=int, default=64)
+    p.add_argument("--hidden", type=int, default=512)
+    p.add_argument("--batch-size", type=int, default=12)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--spiking-config", default="{}",
+                   help='JSON of extra options for the spiking models, e.g. \'{"readout": "last"}\'')
+    p.add_argument("--aggregate-only", action="store_true",
+                   help="train nothing: build the table from the runs already in --out (missing ones are listed)")
+    p.add_argument("--spiking-lr", type=float, default=None, help="learning rate of the spiking models (default: --lr)")
+    p.add_argument("--spiking-epochs", type=int, default=None, help="epochs for the spiking models (default: --epochs)")
+    return p.parse_args(argv)
+
+
+def model_config(name: str, args: argparse.Namespace) -> dict:
+    from toolchain.models import model_kind
+    config = {"channels": args.channels, "hidden": args.hidden}
+    if model_kind(name) == "spiking":
+        config.update(json.loads(args.spiking_config))
+    return config
+
+
+def lr_for(name: str, args: argparse.Namespace) -> float:
+    from toolchain.models import model_kind
+    if model_kind(name) == "spiking" and args.spiking_lr:
+        return args.spiking_lr
+    return args.lr
+
+
+def epochs_for(name: str, args: argparse.Namespace) -> int:
+    from toolchain.models import model_kind
+    if model_kind(name) == "spiking" and args.spiking_epochs:
+        return args.spiking_epochs
+    return args.epochs
+
+
+def summarise(values: list[float]) -> dict:
+    finite = [v for v in values if v is not None and np.isfinite(v)]
+    if not finite:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(np.mean(finite)), "std": float(np.std(finite, ddof=1)) if len(finite) > 1 else 0.0,
+            "min": float(np.min(finite)), "max": float(np.max(finite)), "n": len(finite)}
+
+
+def fmt(stat: dict) -> str:
+    if stat["mean"] is None:
+        return "n/a"
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+
+def markdown(rows: dict, always_stop: dict, args: argparse.Namespace, command: str) -> str:
+    lines = [f"# {args.data}: mean ± sample std over seeds (final epoch, eval mode)", "",
+             f"Command: `{command}`", "",
+             f"Input: right half, {args.downsample}x average-pooled, T = {args.timesteps}; "
+             f"CNNs {args.epochs} epochs, Adam lr {args.lr}; spiking models {args.spiking_epochs or args.epochs} epochs, "
+             f"lr {args.spiking_lr or args.lr}, options {args.spiking_config}; batch {args.batch_size}, "
+             f"channels {args.channels}, hidden {args.hidden}.", ""]
+    header = "| model | seeds | " + " | ".join(f"{SPLIT_TITLES[s]} {m}" for s in SPLITS[:2] for m in ("acc", "F1", "AUC")) + \
+             " | all-test acc | s/epoch (measured) |"
+    lines += [header, "|" + "---|" * (header.count("|") - 1)]
+    for name, agg in rows.items():
+        cells = [fmt(agg[s][m]) for s in SPLITS[:2] for m in METRICS]
+        lines.append(f"| {name} | {len(agg['seeds'])} | " + " | ".join(cells) + f" | {fmt(agg['test']['accuracy'])} | "
+                     f"{agg['seconds_per_epoch']:.1f} |")
+    lines.append("| always stop | - | " + " | ".join(f"{always_stop[s]:.3f} | 0.000 | 0.500" for s in SPLITS[:2])
+                 + f" | {always_stop['test']:.3f} | - |")
+    lines += ["", "Per-split sample counts: " + ", ".join(f"{s} {always_stop['samples'][s]}" for s in SPLITS), ""]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import torch
+
+    from toolchain.checkpoint import atomic_write
+    from toolchain.evaluate import prepare_all
+    from toolchain.preprocess import data_config_for, open_data
+    from toolchain.train import METRICS_NAME, train_model, write_json
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    data = open_data(args.data)
+    command = "python examples/run_table.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    prepared_cache: dict = {}
+    runs: dict = {}
+    missing: list[str] = []
+    for name in args.models:
+        data_config = data_config_for(data, args.data, name, downsample=args.downsample, timesteps=args.timesteps)
+        for seed in args.seeds:
+            run_dir = out / name / f"seed{seed}"
+            if not (run_dir / METRICS_NAME).is_file() and args.aggregate_only:
+                missing.append(f"{name} seed {seed}")
+                continue
+            if not (run_dir / METRICS_NAME).is_file():
+                key = json.dumps(data_config, sort_keys=True)
+                if key not in prepared_cache:
+                    prepared_cache[key] = prepare_all(data, data_config)
+                started = time.perf_counter()
+                train_model(name, data, data_config, model_config(name, args), epochs_for(name, args), seed, run_dir,
+                            batch_size=args.batch_size, lr=lr_for(name, args), augment=not args.no_augment,
+                            prepared=prepared_cache[key], progress=sys.stderr.isatty())
+                print(f"{name} seed {seed}: {time.perf_counter() - started:.0f} s", flush=True)
+            runs.setdefault(name, {})[seed] = json.loads((run_dir / METRICS_NAME).read_text())
+
+    rows, always_stop = {}, {"samples": {}}
+    for name, by_seed in runs.items():
+        agg = {}
+        for split in SPLITS:
+            agg[split] = {m: summarise([r["metrics"][split][m] for r in by_seed.values()]) for m in METRICS}
+            first = next(iter(by_seed.values()))["metrics"][split]
+            if name != "cnn-rgb":     # the DVS splits define the baseline row (RGB splits differ in size)
+                always_stop[split] = first["always_stop_accuracy"]
+                always_stop["samples"][split] = first["samples"]
+        agg["seeds"] = sorted(by_seed)
+        agg["seconds_per_epoch"] = float(np.mean([np.mean([h["train_seconds_measured"] for h in r["history"]])
+                                                  for r in by_seed.values()]))
+        rows[name] = agg
+    if not always_stop["samples"]:
+        first = next(iter(runs.values()))
+        r = next(iter(first.values()))["metrics"]
+        for split in SPLITS:
+            always_stop[split] = r[split]["always_stop_accuracy"]
+            always_stop["samples"][split] = r[split]["samples"]
+
+    payload = {"command": command, "args": vars(args), "aggregate": rows, "always_stop": always_stop,
+               "missing_runs": missing,
+               "runs": {n: {str(s): {"metrics": r["metrics"], "history": r["history"]} for s, r in by.items()}
+                        for n, by in runs.items()}}
+    write_json(out / "table.json", payload)
+    text = markdown(rows, always_stop, args, command)
+    if missing:
+        text += "\nNot run (out of time): " + ", ".join(missing) + "\n"
+    atomic_write(out / "table.md", lambda tmp: tmp.write_text(text))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
