@@ -21,9 +21,12 @@ from toolchain.run_manifest import RunManifest, Step
 @dataclass(frozen=True)
 class DemoConfig:
     data: str = "emulated"          # "emulated" or "carla-seed"
-    samples: int = 150              # emulated samples over all splits (paper's shares)
+    samples: int = 300              # emulated samples over all splits (paper's shares)
     seed: int = 0
-    epochs: int = 8
+    epochs: int = 15
+    # T = 2 LIF nets sit on the always-stop plateau at Adam 1e-3 for 20+ epochs; 1e-2 learns
+    # (examples/results/ablations, issue 3's diagnosis). CNNs keep the paper's 1e-3.
+    spiking_lr: float = 1e-2
     channels: int = 16
     hidden: int = 128
     downsample: int = 4             # right half of 512x288, pooled 4x -> 72 x 64
@@ -113,9 +116,10 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
         # snn-truenorth's blocks use [c/4, c/2, c/2, c, c] channels in groups of up to 8, so c must be a
         # multiple of 16.
         channels = -(-c.channels // 16) * 16 if model == TRUENORTH_MODEL else c.channels
+        lr = c.spiking_lr if model.startswith("snn") else 1e-3
         run.step(f"train-{model}", ["train", "--model", model, "--data", data, "--out", str(folder),
                                     "--epochs", str(c.epochs), "--seed", str(c.seed), "--channels", str(channels),
-                                    "--hidden", str(c.hidden), "--downsample", str(c.downsample)],
+                                    "--hidden", str(c.hidden), "--downsample", str(c.downsample), "--lr", str(lr)],
                  [folder / "checkpoint.pt", folder / "metrics.json"], seed=c.seed)
 
     sim_limit = ["--samples", str(c.simulate_samples)] if c.simulate_samples else []

@@ -23,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--channels", type=int, default=d.channels)
     parser.add_argument("--hidden", type=int, default=d.hidden)
     parser.add_argument("--downsample", type=int, default=d.downsample)
+    parser.add_argument("--spiking-lr", type=float, default=d.spiking_lr,
+                        help="Adam learning rate of the spiking models (the CNNs use the paper's 1e-3)")
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--simulate-samples", type=int, default=d.simulate_samples,
                         help="samples per split on the chip simulators (0: all)")
@@ -37,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from toolchain.demo import DemoConfig, run_demo
 
     config = DemoConfig(data=args.data, samples=args.samples, seed=args.seed, epochs=args.epochs,
+                        spiking_lr=args.spiking_lr,
                         channels=args.channels, hidden=args.hidden, downsample=args.downsample,
                         simulate_samples=args.simulate_samples, baseline_runs=args.baseline_runs)
     run_demo(args.out, config, force=args.force, argv=["snn-deploy", *sys.argv[1:]])
