@@ -181,18 +181,24 @@ def accuracy_energy_figure(run: RunData, out: Path) -> str | None:
 
 
 def spike_rate_figure(run: RunData, out: Path) -> str | None:
-    recs = [r.record for r in run.simulated if any(layer.neurons for layer in r.record.layers)]
+    # Presets change costs, not spikes: one panel per model and target, with its own layer names.
+    recs, seen = [], set()
+    for r in run.simulated:
+        key = (r.record.model, r.record.target)
+        if key not in seen and any(layer.neurons for layer in r.record.layers):
+            seen.add(key)
+            recs.append(r.record)
     if not recs:
         return None
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for rec in recs:
-        names = [layer.name for layer in rec.layers if layer.neurons]
-        rates = [layer.spikes_out / (layer.neurons * rec.timesteps) for layer in rec.layers if layer.neurons]
-        ax.plot(range(len(rates)), rates, marker="o", label=f"{rec.model} / {rec.target} {rec.preset}")
-        ax.set_xticks(range(len(names)), names, fontsize=7, rotation=30)
-    ax.set_ylabel("spikes per neuron per timestep")
-    ax.set_title("Spike rate per layer (counted on the simulators)")
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(1, len(recs), figsize=(4.5 * len(recs) + 1, 4), squeeze=False)
+    for ax, rec in zip(axes[0], recs):
+        layers = [layer for layer in rec.layers if layer.neurons]
+        rates = [layer.spikes_out / (layer.neurons * rec.timesteps) for layer in layers]
+        ax.plot(range(len(rates)), rates, marker="o")
+        ax.set_xticks(range(len(layers)), [layer.name for layer in layers], fontsize=7, rotation=30)
+        ax.set_title(f"{rec.model} on {rec.target}", fontsize=9)
+        ax.set_ylabel("spikes per neuron per timestep")
+    fig.suptitle("Spike rate per layer (counted on the simulators)")
     return _save(fig, out / "spike_rate.png", "Counted: spikes per inference / (neurons x timesteps).")
 
 
