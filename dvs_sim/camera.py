@@ -49,12 +49,16 @@ class CameraConfig:
                 raise DataError(f"camera {name} must be >= 0, got {getattr(self, name)}")
 
 
-def log_luminance(frame: np.ndarray, log_eps: float = 1e-3) -> np.ndarray:
-    """float32 [H, W] log(eps + I) of an RGB frame [H, W, 3] (uint8 or float on the 0..255 scale)."""
+def luminance(frame: np.ndarray) -> np.ndarray:
+    """float32 [H, W] luminance I of an RGB frame [H, W, 3] (uint8 or float on the 0..255 scale)."""
     if frame.ndim != 3 or frame.shape[-1] != 3:
         raise DataError(f"expected an RGB frame [H, W, 3], got shape {frame.shape}")
-    luma = frame.astype(np.float32) @ LUMA_WEIGHTS
-    return np.log(np.float32(log_eps) + luma)
+    return frame.astype(np.float32) @ LUMA_WEIGHTS
+
+
+def log_luminance(frame: np.ndarray, log_eps: float = 1e-3) -> np.ndarray:
+    """float32 [H, W] log(eps + I) of an RGB frame [H, W, 3] (uint8 or float on the 0..255 scale)."""
+    return np.log(np.float32(log_eps) + luminance(frame))
 
 
 class DvsCamera:
@@ -98,13 +102,14 @@ class DvsCamera:
         t_us = float(t_us)
         if not t_us > self.t_us:
             raise DataError(f"frame timestamps must increase: {t_us} after {self.t_us}")
-        new_log = log_luminance(frame, self.config.log_eps).astype(np.float64).ravel()
+        luma = luminance(frame).ravel()
+        new_log = np.log(np.float32(self.config.log_eps) + luma).astype(np.float64)
         # Only pixels at least one threshold away from their reference can emit; the rest of the
         # work runs on those candidates alone.
         drift = new_log - self.ref
         parts = [self._crossings(np.flatnonzero(drift >= self.c_on), new_log, t_us, +1),
                  self._crossings(np.flatnonzero(-drift >= self.c_off), new_log, t_us, -1)]
-        parts.extend(self._noise(frame, t_us))
+        parts.extend(self._noise(luma, t_us))
         self.last_log = new_log
         self.t_us = t_us
         events = np.concatenate(parts)
@@ -170,27 +175,27 @@ class DvsCamera:
         stride = np.maximum(np.ceil(refractory / spacing - 1e-9), 1.0).astype(np.int64)
         return first, stride
 
-    def _noise(self, frame: np.ndarray, t1: float) -> list[np.ndarray]:
+    def _noise(self, luma: np.ndarray, t1: float) -> list[np.ndarray]:
+        """Shot and leak events over (t_us, t1], from the frame's flat luminance [H*W]."""
         cfg = self.config
-        assert self.t_us is not None
-        span_s = (t1 - self.t_us) * 1e-6
         parts = []
         if cfg.shot_noise_rate_hz > 0:
             # v2e: shot noise is rarer in bright pixels; here the rate scales linearly with darkness,
             # from 0.25x (white) to 1.75x (black) the mean rate.
-            luma = (frame.astype(np.float32) @ LUMA_WEIGHTS).ravel() / 255.0
-            rate = cfg.shot_noise_rate_hz * (1.75 - 1.5 * luma)
-            counts = self.rng.poisson(rate * span_s)
-            pix = np.repeat(np.arange(counts.size), counts)
-            pol = np.where(self.rng.random(pix.size) < 0.5, 1, -1)
-            t = self.rng.uniform(self.t_us, t1, pix.size)
-            parts.append(self._pack(pix, t, pol))
+            rate = cfg.shot_noise_rate_hz * (1.75 - 1.5 * luma / 255.0)
+            parts.append(self._poisson_events(rate, t1, polarity=None))
         if self.leak_rate is not None:
-            counts = self.rng.poisson(self.leak_rate * span_s)
-            pix = np.repeat(np.arange(counts.size), counts)
-            t = self.rng.uniform(self.t_us, t1, pix.size)
-            parts.append(self._pack(pix, t, 1))
+            parts.append(self._poisson_events(self.leak_rate, t1, polarity=1))
         return parts
+
+    def _poisson_events(self, rate_hz: np.ndarray, t1: float, polarity: int | None) -> np.ndarray:
+        """Poisson events at per-pixel rates, uniform in time; polarity None draws +-1 evenly."""
+        assert self.t_us is not None
+        counts = self.rng.poisson(rate_hz * ((t1 - self.t_us) * 1e-6))
+        pix = np.repeat(np.arange(counts.size), counts)
+        pol = np.where(self.rng.random(pix.size) < 0.5, 1, -1) if polarity is None else polarity
+        t = self.rng.uniform(self.t_us, t1, pix.size)
+        return self._pack(pix, t, pol)
 
     def _pack(self, pix: np.ndarray, t: np.ndarray, polarity: int | np.ndarray) -> np.ndarray:
         events = np.empty(pix.size, EVENT_DTYPE)
