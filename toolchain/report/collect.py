@@ -38,6 +38,17 @@ class RunData:
     exports: list[tuple[str, dict]] = field(default_factory=list)
     data_stats: tuple[str, dict] | None = None
 
+    def baselines_per_model(self) -> list[Record]:
+        """One baseline record per model: the runtimes of a model share its counts and modelled energy
+        (only their measured latency differs), so per-layer and energy views show it once."""
+        seen: set[str] = set()
+        out = []
+        for r in self.baselines:
+            if r.record.model not in seen:
+                seen.add(r.record.model)
+                out.append(r)
+        return out
+
 
 def _read_json(path: Path, run_dir: Path):
     try:

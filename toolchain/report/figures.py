@@ -87,19 +87,13 @@ def operations_figure(run: RunData, out: Path) -> str | None:
     return _save(fig, out / "operations.png", "Counted by the simulators and the baseline operation counter.")
 
 
-def _distinct_energy(recs):
-    """Runtimes of one baseline share their modelled energy: keep one bar per model and figure."""
-    seen, out = set(), []
-    for r in recs:
-        key = (r.model, r.preset, round(r.energy.value, 15), r.target.split("-")[0])
-        if key not in seen:
-            seen.add(key)
-            out.append(r)
-    return out
+def _per_model_records(run: RunData):
+    """Simulator records, and one record per baseline model (its runtimes share counts and energy)."""
+    return [r.record for r in (*run.simulated, *run.baselines_per_model())]
 
 
 def energy_figure(run: RunData, out: Path) -> str | None:
-    recs = _distinct_energy([r for r in _records(run) if r.energy is not None])
+    recs = [r for r in _per_model_records(run) if r.energy is not None]
     if not recs:
         return None
     labels = [f"{r.model}\n{r.target.split('-')[0] if r.target.startswith(('cpu', 'cuda')) else r.target}"
@@ -137,7 +131,7 @@ def latency_figure(run: RunData, out: Path) -> str | None:
 
 
 def layer_energy_figure(run: RunData, out: Path) -> str | None:
-    recs = _distinct_energy([r for r in _records(run) if r.energy is not None and any(layer.energy_j > 0 for layer in r.layers)])
+    recs = [r for r in _per_model_records(run) if r.energy is not None and any(layer.energy_j > 0 for layer in r.layers)]
     if not recs:
         return None
     fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(recs) + 2), 4))

@@ -134,15 +134,9 @@ def layer_table(run: RunData) -> Table:
                    "spike rate (per neuron per step)", "cores", "energy (uJ)", "source"], [],
                   note="Spike rate = spikes per inference / (neurons x timesteps). Energy is modelled with the "
                        "record's preset.")
-    # Runtimes of one baseline share their counts: show each model's layers once. Layers that did
-    # nothing countable (reshapes, activations folded into counts elsewhere) are left out.
-    seen_baselines: set[str] = set()
-    for r in _records(run):
+    # Layers that did nothing countable (reshapes, activations folded into counts elsewhere) are left out.
+    for r in [*run.simulated, *run.baselines_per_model()]:
         rec = r.record
-        if r in run.baselines:
-            if rec.model in seen_baselines:
-                continue
-            seen_baselines.add(rec.model)
         for layer in rec.layers:
             if not (layer.neurons or layer.synaptic_ops or layer.macs or layer.acs or layer.spikes_out):
                 continue
