@@ -298,16 +298,25 @@ def _windows(u: np.ndarray, v: np.ndarray, pix_u, pix_v, lit_share: float, rng, 
     return cov, colour
 
 
+def _wall_columns(cam, x: float, z0: float, z1: float, width: int) -> tuple[int, np.ndarray] | None:
+    """Screen columns that look at a wall standing at lateral offset x between depths z0 and z1:
+    (first column, depth Zc [columns] at which each column's ray meets the wall's plane)."""
+    xa, xb = sorted((cam.x(x, z0), cam.x(x, z1)))
+    ix0, ix1 = max(int(np.floor(xa)), 0), min(int(np.ceil(xb)), width)
+    if ix1 <= ix0:
+        return None
+    cols = np.arange(ix0, ix1, dtype=np.float32) + 0.5
+    return ix0, cam.f * x / (cols - cam.cx)
+
+
 def _side_building(rgb, depth, b, p, w, cam, rng) -> None:
     x, z0, z1, hgt = b[:4]
     wall, roof = np.asarray(b[4:7], np.float32), np.asarray(b[7:10], np.float32)
     H, W = p.height, p.width
-    xa, xb = sorted((cam.x(x, z0), cam.x(x, z1)))
-    ix0, ix1 = max(int(np.floor(xa)), 0), min(int(np.ceil(xb)), W)
-    if ix1 <= ix0:
+    columns = _wall_columns(cam, x, z0, z1, W)
+    if columns is None:
         return
-    cols = np.arange(ix0, ix1, dtype=np.float32) + 0.5
-    Zc = cam.f * x / (cols - cam.cx)
+    ix0, Zc = columns
     ok = (Zc > 0.5) & (Zc >= z0 - 0.01) & (Zc <= z1 + 0.01)
     if not ok.any():
         return
@@ -456,12 +465,10 @@ def _fence(rgb, depth, p, w, cam) -> None:
     z0, z1 = 2.5, p.cross_near_z_m - p.sidewalk_m
     if z1 <= z0:
         return
-    xa, xb = sorted((cam.x(x, z0), cam.x(x, z1)))
-    ix0, ix1 = max(int(np.floor(xa)), 0), min(int(np.ceil(xb)), W)
-    if ix1 <= ix0:
+    columns = _wall_columns(cam, x, z0, z1, W)
+    if columns is None:
         return
-    cols = np.arange(ix0, ix1, dtype=np.float32) + 0.5
-    Zc = cam.f * x / (cols - cam.cx)
+    ix0, Zc = columns
     ok = (Zc >= z0) & (Zc <= z1)
     if not ok.any():
         return
