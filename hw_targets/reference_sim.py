@@ -335,25 +335,21 @@ def _neuron(node: nir.NIRNode, kind: str, x: np.ndarray, profile: Semantics, dt:
     if spiking:
         v_th = f32(node.v_threshold)
         v_reset = f32(node.v_reset if node.v_reset is not None else np.zeros_like(node.v_threshold))
-    if kind in ("I", "IF"):
-        gain = f32(_f64(node.r) * (1.0 if profile.dt_scale == "steps" else dt))
+    if kind in ("I", "IF", "LI", "LIF"):
+        if kind in ("I", "IF"):
+            gain = f32(_f64(node.r) * (1.0 if profile.dt_scale == "steps" else dt))
+            integrate = lambda v, x_t: v + gain * x_t  # noqa: E731
+        else:
+            tau, r, v_leak = _f64(node.tau), _f64(node.r), f32(node.v_leak)
+            integrate = lambda v, x_t: _leak(v, x_t, tau, r, v_leak, profile, dt).astype(  # noqa: E731
+                np.float32, copy=False)
         for t in range(t_steps):
-            h = v + gain * x[t]
-            if kind == "I":
-                out[t] = v = h
-            else:
+            h = integrate(v, x[t])
+            if spiking:
                 membrane[t] = h
                 out[t], v = _fire(h, v_th, v_reset, profile)
-        return out, membrane
-    if kind in ("LI", "LIF"):
-        tau, r, v_leak = _f64(node.tau), _f64(node.r), f32(node.v_leak)
-        for t in range(t_steps):
-            h = _leak(v, x[t], tau, r, v_leak, profile, dt).astype(np.float32, copy=False)
-            if kind == "LI":
-                out[t] = v = h
             else:
-                membrane[t] = h
-                out[t], v = _fire(h, v_th, v_reset, profile)
+                out[t] = v = h
         return out, membrane
     # CubaLI / CubaLIF: tau_syn dI/dt = -I + w_in S; tau_mem dv/dt = (v_leak - v) + r I.
     # The membrane integrates the synaptic current of the previous step (Norse's order).
