@@ -102,7 +102,7 @@ def accuracy_report(checkpoint_path: str, source: str, net) -> None:
     from hw_targets.truenorth.simulator import CoreSimulator
     from toolchain.checkpoint import load_checkpoint
     from toolchain.evaluate import predict, prepare_all
-    from toolchain.preprocess import open_data
+    from dvs_sim import open_data
 
     ckpt = load_checkpoint(checkpoint_path)
     model = ckpt.build_model().eval()

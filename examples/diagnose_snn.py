@@ -90,7 +90,7 @@ def check_decision_rules(folder: Path, prepared) -> dict:
     for path in sorted(folder.glob("snn*/seed*/checkpoint.pt")):
         ck = load_checkpoint(path)
         model = ck.build_model()
-        from toolchain.preprocess import open_data
+        from dvs_sim import open_data
         data = prepare_all(open_data(ck.data_config["source"]), ck.data_config, ("test_in", "test_out"))
         row = {}
         for split, (x, y) in data.items():
@@ -169,7 +169,8 @@ def main(argv=None) -> int:
     import torch
     torch.set_num_threads(1)
     from toolchain.evaluate import prepare_all
-    from toolchain.preprocess import data_config_for, open_data
+    from dvs_sim import open_data
+    from toolchain.preprocess import data_config_for
     from toolchain.train import write_json
     data = open_data("carla-seed")
     prepared = prepare_all(data, data_config_for(data, "carla-seed", "snn", downsample=args.downsample))

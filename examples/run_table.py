@@ -115,7 +115,8 @@ def main(argv=None) -> int:
 
     from toolchain.checkpoint import atomic_write
     from toolchain.evaluate import prepare_all
-    from toolchain.preprocess import data_config_for, open_data
+    from dvs_sim import open_data
+    from toolchain.preprocess import data_config_for
     from toolchain.train import METRICS_NAME, train_model, write_json
 
     torch.set_num_threads(args.threads)

@@ -8,6 +8,7 @@ import torch
 
 from dvs_sim.events import make_events
 from dvs_sim.source import SPLITS, TrafficLightData
+import dvs_sim
 from toolchain import preprocess
 from toolchain.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
 from toolchain.cli import main
@@ -243,7 +244,7 @@ def test_data_that_does_not_fit_the_model(trained):
 # --- CLI ----------------------------------------------------------------------------------------
 
 def test_cli_train_then_evaluate(tiny_data, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(preprocess, "open_data", lambda spec: tiny_data)
+    monkeypatch.setattr(dvs_sim, "open_data", lambda spec: tiny_data)
     out = tmp_path / "cnn"
     rc = main(["train", "--model", "cnn-dvs", "--data", "tiny", "--out", str(out), "--epochs", "1",
                "--downsample", "1", "--channels", "4", "--hidden", "8", "--batch-size", "8"])
@@ -257,7 +258,7 @@ def test_cli_train_then_evaluate(tiny_data, tmp_path, monkeypatch, capsys):
 
 
 def test_cli_errors_are_one_line(tiny_data, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(preprocess, "open_data", lambda spec: tiny_data)
+    monkeypatch.setattr(dvs_sim, "open_data", lambda spec: tiny_data)
     assert main(["train", "--model", "resnet", "--data", "tiny", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err.strip()
     assert "unknown model 'resnet'" in err and len(err.splitlines()) == 1
@@ -286,7 +287,7 @@ def test_table_script_on_tiny_data(tiny_data, tmp_path, monkeypatch):
     spec = importlib.util.spec_from_file_location("run_table", script)
     run_table = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(run_table)
-    monkeypatch.setattr(preprocess, "open_data", lambda spec: tiny_data)
+    monkeypatch.setattr(dvs_sim, "open_data", lambda spec: tiny_data)
     args = ["--data", "tiny", "--out", str(tmp_path), "--models", "snn-deployable", "cnn-dvs", "--seeds", "0", "1",
             "--epochs", "1", "--downsample", "1", "--channels", "4", "--hidden", "8", "--batch-size", "8"]
     assert run_table.main(args) == 0

@@ -151,12 +151,6 @@ def prepare_split(data, split: str, data_config: dict) -> tuple[np.ndarray, np.n
     return prepare_dvs(data, split, data_config), np.asarray(data.labels(split, "dvs"), np.int64)
 
 
-def open_data(spec: str):
-    """The data source a spec names ("carla-seed" or an emulated HDF5 path), via dvs_sim.open_data."""
-    import dvs_sim
-    return dvs_sim.open_data(spec)
-
-
 def data_config_for(data, source: str, model_name: str, downsample: int = 2, timesteps: int = 2,
                     encoding: str | None = None, crop: str = "right-half", binary_threshold: float = 0.5) -> dict:
     """The data_config a model trains on: RGB for cnn-rgb, DVS otherwise.

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     from toolchain.checkpoint import load_checkpoint
     from toolchain.evaluate import evaluate_checkpoint
-    from toolchain.preprocess import open_data
+    from dvs_sim import open_data
     from toolchain.train import write_json
 
     checkpoint = load_checkpoint(args.checkpoint)

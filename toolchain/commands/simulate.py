@@ -96,7 +96,8 @@ def _inputs_from_npz(path: Path):
 def _inputs_from_data(spec: str, meta: dict, splits: list[str], samples: int):
     import numpy as np
 
-    from toolchain.preprocess import open_data, prepare_dvs
+    from dvs_sim import open_data
+    from toolchain.preprocess import prepare_dvs
 
     config = meta.get("data_config")
     if not config:

@@ -63,7 +63,8 @@ def model_config_from_args(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     from toolchain.commands.evaluate import print_report
     from toolchain.models import check_model_name
-    from toolchain.preprocess import data_config_for, open_data
+    from dvs_sim import open_data
+    from toolchain.preprocess import data_config_for
     from toolchain.train import CURVES_NAME, METRICS_NAME, train_model
     from toolchain.checkpoint import load_checkpoint
 
