@@ -50,6 +50,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="train nothing: build the table from the runs already in --out (missing ones are listed)")
     p.add_argument("--spiking-lr", type=float, default=None, help="learning rate of the spiking models (default: --lr)")
     p.add_argument("--spiking-epochs", type=int, default=None, help="epochs for the spiking models (default: --epochs)")
+    p.add_argument("--decision", choices=("calibrated", "argmax"), default="calibrated",
+                   help="spiking models' decision rule (toolchain.train.train_model)")
     return p.parse_args(argv)
 
 
@@ -89,19 +91,32 @@ def fmt(stat: dict) -> str:
     return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
 
 
+def fmt_accuracy(stat: dict, samples: int) -> str:
+    """mean ± std over seeds, then the Wilson 95 % interval of one run scoring the mean on `samples`."""
+    from toolchain.metrics import wilson_interval
+    if stat["mean"] is None:
+        return "n/a"
+    low, high = wilson_interval(round(stat["mean"] * samples), samples)
+    return f"{fmt(stat)} [{low:.2f}, {high:.2f}]"
+
+
 def markdown(rows: dict, always_stop: dict, args: argparse.Namespace, command: str) -> str:
     lines = [f"# {args.data}: mean ± sample std over seeds (final epoch, eval mode)", "",
              f"Command: `{command}`", "",
              f"Input: right half, {args.downsample}x average-pooled, T = {args.timesteps}; "
              f"CNNs {args.epochs} epochs, Adam lr {args.lr}; spiking models {args.spiking_epochs or args.epochs} epochs, "
-             f"lr {args.spiking_lr or args.lr}, options {args.spiking_config}; batch {args.batch_size}, "
-             f"channels {args.channels}, hidden {args.hidden}.", ""]
+             f"lr {args.spiking_lr or args.lr}, options {args.spiking_config}, decision {args.decision}; "
+             f"batch {args.batch_size}, channels {args.channels}, hidden {args.hidden}.",
+             "", "Accuracy cells: mean ± sample std over seeds [Wilson 95 % interval of a single run scoring "
+             "the mean on that split's samples: the test-set sampling uncertainty].", ""]
     header = "| model | seeds | " + " | ".join(f"{SPLIT_TITLES[s]} {m}" for s in SPLITS[:2] for m in ("acc", "F1", "AUC")) + \
              " | all-test acc | s/epoch (measured) |"
     lines += [header, "|" + "---|" * (header.count("|") - 1)]
     for name, agg in rows.items():
-        cells = [fmt(agg[s][m]) for s in SPLITS[:2] for m in METRICS]
-        lines.append(f"| {name} | {len(agg['seeds'])} | " + " | ".join(cells) + f" | {fmt(agg['test']['accuracy'])} | "
+        cells = [fmt_accuracy(agg[s][m], agg[s]["samples"]) if m == "accuracy" else fmt(agg[s][m])
+                 for s in SPLITS[:2] for m in METRICS]
+        lines.append(f"| {name} | {len(agg['seeds'])} | " + " | ".join(cells) + " | "
+                     f"{fmt_accuracy(agg['test']['accuracy'], agg['test']['samples'])} | "
                      f"{agg['seconds_per_epoch']:.1f} |")
     lines.append("| always stop | - | " + " | ".join(f"{always_stop[s]:.3f} | 0.000 | 0.500" for s in SPLITS[:2])
                  + f" | {always_stop['test']:.3f} | - |")
@@ -140,7 +155,7 @@ def main(argv=None) -> int:
                 started = time.perf_counter()
                 train_model(name, data, data_config, model_config(name, args), epochs_for(name, args), seed, run_dir,
                             batch_size=args.batch_size, lr=lr_for(name, args), augment=not args.no_augment,
-                            prepared=prepared_cache[key], progress=sys.stderr.isatty())
+                            prepared=prepared_cache[key], progress=sys.stderr.isatty(), decision=args.decision)
                 print(f"{name} seed {seed}: {time.perf_counter() - started:.0f} s", flush=True)
             runs.setdefault(name, {})[seed] = json.loads((run_dir / METRICS_NAME).read_text())
 
@@ -150,6 +165,7 @@ def main(argv=None) -> int:
         for split in SPLITS:
             agg[split] = {m: summarise([r["metrics"][split][m] for r in by_seed.values()]) for m in METRICS}
             first = next(iter(by_seed.values()))["metrics"][split]
+            agg[split]["samples"] = first["samples"]
             if name != "cnn-rgb":     # the DVS splits define the baseline row (RGB splits differ in size)
                 always_stop[split] = first["always_stop_accuracy"]
                 always_stop["samples"][split] = first["samples"]

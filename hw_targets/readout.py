@@ -4,11 +4,15 @@ The graph ends at the last LIF layer with `n_classes * vote_size` neurons; neuro
 [c * vote_size, (c + 1) * vote_size) vote for class c (0 = stop, 1 = drive). This mirrors
 `toolchain.models.snn.vote_rates`, so a target's decision equals the torch model's.
 
-Decision rule: the class with the most output spikes (summed over its group and over the
-readout's timesteps) wins; a tie goes to the lower class index (class 0, "stop"), which is
-also what `torch.argmax` / `numpy.argmax` return on the model's rates. Comparing integer spike
-counts rather than float rates makes the rule exact: rates are counts divided by the same
-positive number for every class.
+Decision rule (two classes): drive iff drive spikes - stop spikes >= `margin`, spike counts
+summed over each group and over the readout's timesteps. The default margin 1 is "most spikes
+wins, a tie says stop" (numpy.argmax's choice of the lower index). A trained model may carry
+another margin (graph metadata "decision_margin", calibrated on its training split by
+toolchain.decision), because at T = 2 the evidence of a change sits in the second observation
+only: a drive group that fires exactly when it should reaches half the rate a stop group
+firing throughout does, so "most spikes wins" would call every drive sample a tie. With more
+than two classes the rule is argmax (margin must stay 1). Comparing integer counts rather
+than float rates makes the rule exact on every target.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 READOUTS = ("all", "last")
+DEFAULT_MARGIN = 1      # drive needs strictly more spikes than stop
 
 
 def _check(spikes: np.ndarray, vote_size: int, n_classes: int, readout: str) -> np.ndarray:
@@ -47,6 +52,33 @@ def vote_rates(spikes: np.ndarray, vote_size: int, n_classes: int = 2, readout: 
     return counts / float(chosen.shape[0] * vote_size)
 
 
-def decide(spikes: np.ndarray, vote_size: int, n_classes: int = 2, readout: str = "all") -> np.ndarray:
-    """Predicted class int64 [N]: most spikes wins, ties go to the lower class index."""
-    return np.argmax(vote_counts(spikes, vote_size, n_classes, readout), axis=1).astype(np.int64)
+def decide_difference(difference: np.ndarray, margin: int = DEFAULT_MARGIN) -> np.ndarray:
+    """Two classes: drive (1) iff drive - stop spike counts int [N] >= margin, else stop (0)."""
+    return (np.asarray(difference) >= int(margin)).astype(np.int64)
+
+
+def decide_counts(counts: np.ndarray, margin: int = DEFAULT_MARGIN) -> np.ndarray:
+    """Predicted class int64 [N] from class spike counts int [N, n_classes] (see the module's rule)."""
+    counts = np.asarray(counts)
+    if counts.ndim != 2:
+        raise ValueError(f"class counts must be [N, n_classes], got shape {list(counts.shape)}")
+    if int(margin) != margin:
+        raise ValueError(f"decision margin must be a whole number of spikes, got {margin!r}")
+    if counts.shape[1] == 2:
+        return decide_difference(counts[:, 1] - counts[:, 0], margin)
+    if int(margin) != DEFAULT_MARGIN:
+        raise ValueError(f"a decision margin ({margin}) is defined for 2 classes only, "
+                         f"the output has {counts.shape[1]}")
+    return np.argmax(counts, axis=1).astype(np.int64)
+
+
+def margin_of(metadata: dict | None) -> int:
+    """The decision margin a graph's (or export's) metadata carries; the default when absent."""
+    value = (metadata or {}).get("decision_margin")
+    return DEFAULT_MARGIN if value is None else int(value)
+
+
+def decide(spikes: np.ndarray, vote_size: int, n_classes: int = 2, readout: str = "all",
+           margin: int = DEFAULT_MARGIN) -> np.ndarray:
+    """Predicted class int64 [N] from output spikes [T, N, n_classes * vote_size]."""
+    return decide_counts(vote_counts(spikes, vote_size, n_classes, readout), margin)

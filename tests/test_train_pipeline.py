@@ -195,6 +195,10 @@ def test_calibration_wakes_a_silent_head(tiny_data):
 
 def test_checkpoint_round_trip_gives_the_same_metrics(trained, tiny_data):
     checkpoint = load_checkpoint(trained)
+    # the margin calibrated on the train split is saved with the model and used again
+    assert checkpoint.train_config["decision"] == "calibrated"
+    assert isinstance(checkpoint.model_config["decision_margin"], int)
+    assert checkpoint.build_model().decision_margin == checkpoint.model_config["decision_margin"]
     again = evaluate_checkpoint(checkpoint, tiny_data)
     for split in ("train", "test_in", "test_out", "test"):
         assert again[split]["accuracy"] == checkpoint.metrics[split]["accuracy"]

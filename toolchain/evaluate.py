@@ -1,8 +1,9 @@
 """Predictions and metrics of a model on prepared inputs, always in eval mode.
 
-Decision rule. Spiking models: drive iff the drive group's rate is strictly higher than the
-stop group's; a tie (e.g. both silent) is a stop, the safe choice on a road. The ROC score is
-rate_drive - rate_stop. CNNs: drive iff the logit > 0; the score is sigmoid(logit).
+Decision rule. Spiking models: drive iff drive spikes - stop spikes >= the model's
+decision_margin (hw_targets.readout.decide_counts, the rule every target applies; margin 1,
+the default, means a tie such as both silent is a stop, the safe choice on a road). The ROC
+score is that spike-count difference. CNNs: drive iff the logit > 0; the score is sigmoid(logit).
 """
 
 from __future__ import annotations
@@ -10,19 +11,26 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from hw_targets.readout import decide_counts
 from toolchain import metrics as M
+from toolchain.decision import count_difference
 from toolchain.errors import ToolchainError
 from toolchain.preprocess import prepare_split
 
 EVAL_SPLITS: tuple[str, ...] = ("train", "test_in", "test_out")
 
 
-def decide(outputs: torch.Tensor, kind: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """(predicted labels int64 [N], drive scores float [N]) from model outputs."""
-    if kind == "spiking":
-        score = outputs[:, 1] - outputs[:, 0]
-        return (score > 0).long(), score
-    return (outputs > 0).long(), torch.sigmoid(outputs)
+def decide(model: torch.nn.Module, outputs: torch.Tensor, timesteps: int,
+           margin: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted labels int64 [N], drive scores float64 [N]) from model outputs.
+
+    margin: spiking models only; None = the model's own decision_margin.
+    """
+    if model_kind_of(model) == "spiking":
+        counts = model.class_counts(outputs, timesteps).numpy()
+        chosen = model.decision_margin if margin is None else int(margin)
+        return decide_counts(counts, chosen), count_difference(counts).astype(np.float64)
+    return (outputs > 0).long().numpy(), torch.sigmoid(outputs).double().numpy()
 
 
 def model_kind_of(model: torch.nn.Module) -> str:
@@ -30,18 +38,21 @@ def model_kind_of(model: torch.nn.Module) -> str:
 
 
 @torch.no_grad()
-def predict(model: torch.nn.Module, inputs: np.ndarray, batch_size: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """Eval-mode predictions over [N, T, C, H, W] inputs: (labels int64 [N], scores float64 [N])."""
+def predict(model: torch.nn.Module, inputs: np.ndarray, batch_size: int = 32,
+            margin: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eval-mode predictions over [N, T, C, H, W] inputs: (labels int64 [N], scores float64 [N]).
+
+    Spiking models' scores are drive - stop spike counts; margin as in `decide`.
+    """
     was_training = model.training
     model.eval()
-    kind = model_kind_of(model)
     labels, scores = [], []
     try:
         for start in range(0, len(inputs), batch_size):
             batch = torch.from_numpy(np.ascontiguousarray(inputs[start:start + batch_size]))
-            pred, score = decide(model(batch), kind)
-            labels.append(pred.numpy())
-            scores.append(score.double().numpy())
+            pred, score = decide(model, model(batch), batch.shape[1], margin)
+            labels.append(pred)
+            scores.append(score)
     finally:
         model.train(was_training)
     if not labels:

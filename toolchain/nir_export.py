@@ -188,7 +188,8 @@ def export_model(model, input_shape: tuple[int, ...], dt: float = DEFAULT_DT,
                              "only spiking models export to NIR")
     model.eval()
     meta = {"vote_size": int(model.vote_size), "n_classes": 2,
-            "readout": str(getattr(model, "readout", "all"))}
+            "readout": str(getattr(model, "readout", "all")),
+            "decision_margin": int(getattr(model, "decision_margin", 1))}
     meta.update(metadata or {})
     return export_sequential(model.net, input_shape, dt=dt, metadata=meta)
 
@@ -221,7 +222,8 @@ def export_checkpoint(ckpt_path: str | Path, dt: float = DEFAULT_DT) -> tuple[ni
         raise ToolchainError(f"{ckpt_path}: {exc}") from None
     info = {"source": str(ckpt_path), "model_name": checkpoint.model_name, "data_config": data_config,
             "dt": float(dt), "timesteps": metadata["timesteps"], "vote_size": int(model.vote_size),
-            "input_encoding": str(encoding), "readout": graph.metadata.get("readout", "all")}
+            "input_encoding": str(encoding), "readout": graph.metadata.get("readout", "all"),
+            "decision_margin": int(graph.metadata.get("decision_margin", 1))}
     return graph, info
 
 

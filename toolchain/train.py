@@ -25,7 +25,9 @@ import torch
 import torch.nn.functional as F
 
 from toolchain.augment import random_crop_resize
+from hw_targets.readout import decide_difference
 from toolchain.checkpoint import Checkpoint, atomic_write, save_checkpoint
+from toolchain.decision import calibrate_margin
 from toolchain.errors import ToolchainError
 from toolchain.evaluate import EVAL_SPLITS, evaluate_prepared, predict, prepare_all
 from toolchain.metrics import accuracy, roc_auc
@@ -35,6 +37,7 @@ from toolchain.plots import plot_curves
 CHECKPOINT_NAME = "checkpoint.pt"
 METRICS_NAME = "metrics.json"
 CURVES_NAME = "curves.png"
+DECISIONS = ("calibrated", "argmax")
 
 
 def seed_everything(seed: int) -> None:
@@ -97,15 +100,23 @@ def loss_fn(kind: str, outputs: torch.Tensor, labels: torch.Tensor) -> torch.Ten
     return F.binary_cross_entropy_with_logits(outputs, labels.to(outputs.dtype))
 
 
-def epoch_scores(model: torch.nn.Module, prepared: dict, batch_size: int) -> tuple[dict, dict]:
+def epoch_scores(model: torch.nn.Module, prepared: dict, batch_size: int,
+                 calibrate_decision: bool = False) -> tuple[dict, dict]:
     """Eval-mode (accuracy, ROC AUC) per split, plus "test" = test_in and test_out together.
 
     AUC is kept per epoch because a rate-coded net can rank drive above stop long before any
     drive rate crosses the decision rule, which accuracy alone would hide.
+    calibrate_decision: spiking models: first set model.decision_margin from the train split's
+    spike-count differences (toolchain.decision), then score every split with it.
     """
     accs, aucs, joined = {}, {}, {"y": [], "pred": [], "score": []}
-    for split, (x, y) in prepared.items():
+    splits = sorted(prepared, key=lambda name: name != "train")     # train first: it sets the margin
+    for split in splits:
+        x, y = prepared[split]
         pred, score = predict(model, x, batch_size)
+        if calibrate_decision and split == "train":
+            model.decision_margin = calibrate_margin(y, score.astype(np.int64))
+            pred = decide_difference(score.astype(np.int64), model.decision_margin)
         accs[split], aucs[split] = accuracy(y, pred), roc_auc(y, score)
         if split in ("test_in", "test_out"):
             for key, value in zip(("y", "pred", "score"), (y, pred, score)):
@@ -138,7 +149,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
                 out_dir: str | Path, *, batch_size: int = 12, lr: float = 1e-3, augment: bool = True,
                 augment_min_scale: float = 0.8, progress: bool = True, num_threads: int | None = None,
                 prepared: dict | None = None, eval_batch_size: int = 32, calibrate: bool = True,
-                precise_bn: bool = True) -> Path:
+                precise_bn: bool = True, decision: str = "calibrated") -> Path:
     """Train `model_name` on `data` (a dvs_sim TrafficLightData) and return the checkpoint path.
 
     data_config: from toolchain.preprocess.make_data_config (its modality must suit the model:
@@ -151,12 +162,17 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     toolchain.models.snn.calibrate_input_scale.
     precise_bn: before each evaluation, set the BN running statistics to their exact values on the
     (un-augmented) training inputs; see recompute_bn_statistics.
+    decision: spiking models: "calibrated" chooses the decision margin on the train split after
+    every epoch (toolchain.decision; the final one is saved in the model config and exported);
+    "argmax" keeps margin 1, most spikes wins and a tie says stop.
     """
     kind = model_kind(model_name)
     wants = "rgb" if model_name == "cnn-rgb" else "dvs"
     if data_config["modality"] != wants:
         raise ToolchainError(f"model {model_name!r} takes {wants} input, but the data config prepares "
                              f"{data_config['modality']}")
+    if decision not in DECISIONS:
+        raise ToolchainError(f"unknown decision rule {decision!r}; choose one of {', '.join(DECISIONS)}")
     if epochs < 1 or batch_size < 1 or not lr > 0:
         raise ToolchainError(f"epochs, batch size and learning rate must be positive "
                              f"(got {epochs}, {batch_size}, {lr})")
@@ -179,6 +195,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     augment_rng = torch.Generator().manual_seed(seed + 1)
     binary_input = data_config.get("encoding") == "binary"
+    calibrating = kind == "spiking" and decision == "calibrated"
 
     from tqdm import tqdm
     batches_per_epoch = math.ceil(len(x_train) / batch_size)
@@ -206,7 +223,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
             train_seconds = time.perf_counter() - started
             if precise_bn:
                 recompute_bn_statistics(model, x_train, eval_batch_size)
-            accs, aucs = epoch_scores(model, prepared, eval_batch_size)
+            accs, aucs = epoch_scores(model, prepared, eval_batch_size, calibrate_decision=calibrating)
             history.append({"epoch": epoch, "loss": float(np.mean(losses)), "accuracy": accs, "auc": json_safe(aucs),
                             "train_seconds_measured": train_seconds})
             bar.set_postfix(epoch=epoch, loss=f"{np.mean(losses):.4f}", train=f"{accs['train']:.3f}",
@@ -215,10 +232,13 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
         bar.close()
 
     final = evaluate_prepared(model, prepared, eval_batch_size)
+    if kind == "spiking":
+        config["decision_margin"] = int(model.decision_margin)
     train_config = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "optimizer": "adam",
                     "augment": augment, "augment_min_scale": augment_min_scale,
                     "loss": "mse-rate" if kind == "spiking" else "bce",
                     "calibrate": bool(calibrate and kind == "spiking"), "precise_bn": bool(precise_bn),
+                    "decision": decision if kind == "spiking" else "logit>0",
                     "num_threads": torch.get_num_threads()}
     checkpoint = Checkpoint(model_name=model_name, model_config=config, data_config=dict(data_config),
                             seed=int(seed), state_dict={k: v.detach().clone() for k, v in model.state_dict().items()},

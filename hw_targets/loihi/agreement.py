@@ -43,7 +43,7 @@ def _one_layer(layer, spikes_in: np.ndarray) -> np.ndarray:
 
 
 def layer_agreement(graph: nir.NIRGraph, net: QNetwork, spikes: np.ndarray, vote_size: int = 1,
-                    readout_mode: str = "all") -> dict:
+                    readout_mode: str = "all", margin: int | None = None) -> dict:
     """Agreement of `net` (quantized from `graph`) with the float reference on spikes [T, N, *input_shape]."""
     spikes = np.asarray(spikes)
     steps, n = spikes.shape[:2]
@@ -64,7 +64,9 @@ def layer_agreement(graph: nir.NIRGraph, net: QNetwork, spikes: np.ndarray, vote
     n_classes = net.output_size // vote_size
     chip_out = aligned_output(net, out, steps)
     ref_out = ref.output.reshape(steps, n, -1) > 0
-    d_chip = readout.decide(chip_out, vote_size, n_classes, readout_mode)
-    d_ref = readout.decide(ref_out, vote_size, n_classes, readout_mode)
+    if margin is None:
+        margin = readout.margin_of(graph.metadata)
+    d_chip = readout.decide(chip_out, vote_size, n_classes, readout_mode, margin)
+    d_ref = readout.decide(ref_out, vote_size, n_classes, readout_mode, margin)
     return {"layers": layers, "decisions_chip": d_chip, "decisions_ref": d_ref,
             "decision_agreement": float(np.mean(d_chip == d_ref))}

@@ -56,7 +56,8 @@ def _as_steps(inputs: np.ndarray, net: QNetwork) -> np.ndarray:
 
 def simulate_network(net: QNetwork, mapping: Mapping, inputs: np.ndarray, preset: CostPreset,
                      model: str = "", vote_size: int = 1, progress: bool = False,
-                     batch: int = BATCH, readout_mode: str = "all") -> tuple[CounterRecord, np.ndarray, np.ndarray]:
+                     batch: int = BATCH, readout_mode: str = "all",
+                     margin: int = readout.DEFAULT_MARGIN) -> tuple[CounterRecord, np.ndarray, np.ndarray]:
     """(counters, predictions int [N], aligned output spikes bool [T, N, n_out]) of `net` on inputs [N, T, ...]."""
     spikes = _as_steps(inputs, net)
     steps_in, n = spikes.shape[:2]
@@ -76,7 +77,7 @@ def simulate_network(net: QNetwork, mapping: Mapping, inputs: np.ndarray, preset
     if n_out % vote_size:
         raise TargetError(f"output layer has {n_out} neurons, not a multiple of vote_size {vote_size}")
     n_classes = n_out // vote_size
-    predictions = readout.decide(output, vote_size, n_classes, readout_mode)
+    predictions = readout.decide(output, vote_size, n_classes, readout_mode, margin)
     record = counter.record(model, preset, steps_in)
     counts = readout.vote_counts(output, vote_size, n_classes, readout_mode)
     # per-sample score for ROC AUC: drive-class minus stop-class votes (the report's binary task)
@@ -98,7 +99,8 @@ def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None
     record, predictions, _ = simulate_network(net, mapping, inputs, load_preset(preset),
                                               model=str(doc.get("model", "")), vote_size=vote_size,
                                               progress=len(inputs) > BATCH,
-                                              readout_mode=str(meta.get("readout", "all") or "all"))
+                                              readout_mode=str(meta.get("readout", "all") or "all"),
+                                              margin=readout.margin_of(meta))
     if labels is not None:
         labels = np.asarray(labels).reshape(-1)
         if labels.shape[0] != predictions.shape[0]:

@@ -51,7 +51,7 @@ def export_target(graph: nir.NIRGraph, out_dir: Path, info: dict) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     chips = int(info.get("chips", 1) or 1)
     net, quant = build_network(graph, chips=chips, allow_partial_sums=bool(info.get("allow_partial_sums", False)))
-    keep = {k: info[k] for k in ("model", "model_name", "readout", "source") if k in info and
+    keep = {k: info[k] for k in ("model", "model_name", "readout", "decision_margin", "source") if k in info and
             isinstance(info[k], (str, int, float))}
     files = {"cores": CORES_FILE, "summary": SUMMARY_FILE}
     write_json_atomic(out_dir / CORES_FILE, network_to_dict(net, keep))

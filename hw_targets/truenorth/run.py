@@ -49,6 +49,7 @@ def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None
     n, t_steps = x.shape[:2]
     sim = CoreSimulator(net, seed=seed)
     mode = str(info.get("readout", "all"))
+    margin = readout.margin_of(info)
     totals: CoreRun | None = None
     preds = np.zeros(n, np.int64)
     scores = np.zeros(n, np.float64)
@@ -59,7 +60,7 @@ def simulate_dir(export_dir: Path, inputs: np.ndarray, labels: np.ndarray | None
     for start in starts:
         run = sim.run(x[start:start + BATCH])
         spikes = run.output_spikes.transpose(1, 0, 2)              # [T, N, outputs]
-        preds[start:start + BATCH] = readout.decide(spikes, net.vote_size, readout=mode)
+        preds[start:start + BATCH] = readout.decide(spikes, net.vote_size, readout=mode, margin=margin)
         rates = readout.vote_rates(spikes, net.vote_size, readout=mode)
         scores[start:start + BATCH] = rates[:, 1] - rates[:, 0]
         if totals is None:

@@ -80,7 +80,8 @@ def resolve_source(source: str | Path, dt: float | None = None):
         meta = graph_metadata(graph)
         info = {"source": str(path), "model_name": meta.get("model_name"), "data_config": None,
                 "dt": meta.get("dt"), "timesteps": meta.get("timesteps"), "vote_size": meta.get("vote_size"),
-                "input_encoding": meta.get("input_encoding"), "readout": meta.get("readout", "all")}
+                "input_encoding": meta.get("input_encoding"), "readout": meta.get("readout", "all"),
+                "decision_margin": meta.get("decision_margin", 1)}
         return graph, info
     from toolchain.nir_export import DEFAULT_DT, export_checkpoint
     return export_checkpoint(path, dt=DEFAULT_DT if dt is None else dt)

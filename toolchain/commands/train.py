@@ -44,6 +44,10 @@ def register(subparsers) -> None:
                    help="spiking models: keep PyTorch's default init (the linear head then starts silent)")
     p.add_argument("--no-precise-bn", action="store_true",
                    help="evaluate with BN's momentum running statistics instead of exact train-set ones")
+    p.add_argument("--decision", choices=("calibrated", "argmax"), default="calibrated",
+                   help="spiking models: 'calibrated' picks the drive-minus-stop spike margin with the best "
+                        "train-split accuracy after every epoch (saved and exported with the model); "
+                        "'argmax': most spikes wins, a tie says stop")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run)
 
@@ -77,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     path = train_model(args.model, data, data_config, model_config, args.epochs, args.seed, args.out,
                        batch_size=args.batch_size, lr=args.lr, augment=not args.no_augment,
                        num_threads=args.threads, calibrate=not args.no_calibrate,
-                       precise_bn=not args.no_precise_bn)
+                       precise_bn=not args.no_precise_bn, decision=args.decision)
     checkpoint = load_checkpoint(path)
     print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)")
     out = path.parent

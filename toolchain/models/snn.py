@@ -35,6 +35,7 @@ SNN_DEFAULTS: dict = {
     "hidden": 512,           # first linear layer's width (Fang et al.'s 512)
     "vote_size": 10,         # output neurons per class, averaged by the vote
     "readout": "all",        # "all": rate over every timestep; "last": the paper's last-step readout
+    "decision_margin": 1,    # drive iff drive - stop spikes >= margin (hw_targets.readout); set by training
     "tau": 2.0,
     "decay_input": True,     # SpikingJelly's default, as the paper's code
     "plif": False,           # learnable tau (ParametricLIFNode)
@@ -66,13 +67,14 @@ class SpikingVoteClassifier(nn.Module):
 
     kind = "spiking"
 
-    def __init__(self, net: nn.Sequential, vote_size: int, readout: str = "all") -> None:
+    def __init__(self, net: nn.Sequential, vote_size: int, readout: str = "all", decision_margin: int = 1) -> None:
         super().__init__()
         if readout not in READOUTS:
             raise ToolchainError(f"unknown readout {readout!r}; choose one of {', '.join(READOUTS)}")
         self.net = net
         self.vote_size = int(vote_size)
         self.readout = readout
+        self.decision_margin = int(decision_margin)
         functional.set_step_mode(self.net, "m")
 
     def output_spikes(self, x: torch.Tensor) -> torch.Tensor:
@@ -84,6 +86,11 @@ class SpikingVoteClassifier(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return vote_rates(self.output_spikes(x), self.vote_size, self.readout)
+
+    def class_counts(self, rates: torch.Tensor, timesteps: int) -> torch.Tensor:
+        """Integer spike counts per class int64 [N, 2] behind forward's rates at `timesteps` steps."""
+        steps = timesteps if self.readout == "all" else 1
+        return torch.round(rates * (steps * self.vote_size)).long()
 
 
 def _neuron(config: dict) -> nn.Module:
@@ -122,7 +129,7 @@ def _build(config: dict, body: list[nn.Module], linear_bias: bool) -> SpikingVot
     for module in net:
         if isinstance(module, nn.BatchNorm2d):
             nn.init.constant_(module.bias, config["bn_bias_init"])
-    return SpikingVoteClassifier(net, config["vote_size"], config["readout"])
+    return SpikingVoteClassifier(net, config["vote_size"], config["readout"], config["decision_margin"])
 
 
 @register("snn", "spiking")

@@ -43,6 +43,7 @@ DEFAULTS: dict = {
     "groups": [1, 2, 4, 8, 8],
     "vote_size": 10,
     "readout": "all",
+    "decision_margin": 1,    # see toolchain.models.snn.SNN_DEFAULTS
     "batch_norm": True,
     "ternary": True,
     "head_fan_in": FAN_IN_LIMIT,
@@ -139,4 +140,4 @@ def build_snn_truenorth(model_config: dict) -> SpikingVoteClassifier:
     if config["ternary"]:
         parametrize.register_parametrization(fc, "weight", Ternary())
     net = nn.Sequential(*body, layer.Flatten(), fc, spiking())
-    return SpikingVoteClassifier(net, config["vote_size"], config["readout"])
+    return SpikingVoteClassifier(net, config["vote_size"], config["readout"], config["decision_margin"])
