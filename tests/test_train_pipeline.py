@@ -298,3 +298,17 @@ def test_table_script_on_tiny_data(tiny_data, tmp_path, monkeypatch):
     table = json.loads((tmp_path / "table.json").read_text())
     assert table["aggregate"]["cnn-dvs"]["test_in"]["accuracy"]["n"] == 2
     assert "always stop" in (tmp_path / "table.md").read_text()
+
+
+def test_cli_decision_rule_is_saved_and_printed(tiny_data, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(dvs_sim, "open_data", lambda spec: tiny_data)
+    base = ["train", "--model", "snn-deployable", "--data", "tiny", "--epochs", "1", "--downsample", "1",
+            "--channels", "4", "--hidden", "8", "--vote-size", "2", "--batch-size", "8"]
+    assert main(base + ["--out", str(tmp_path / "argmax"), "--decision", "argmax"]) == 0
+    assert load_checkpoint(tmp_path / "argmax" / "checkpoint.pt").model_config["decision_margin"] == 1
+    assert "drive - stop output spikes >= 1" in capsys.readouterr().out
+    assert main(base + ["--out", str(tmp_path / "cal")]) == 0
+    margin = load_checkpoint(tmp_path / "cal" / "checkpoint.pt").model_config["decision_margin"]
+    assert main(["evaluate", str(tmp_path / "cal" / "checkpoint.pt"), "--out", str(tmp_path / "e.json")]) == 0
+    assert f">= {margin} (margin chosen on the train split)" in capsys.readouterr().out
+    assert json.loads((tmp_path / "e.json").read_text())["decision_margin"] == margin

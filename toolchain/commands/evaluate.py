@@ -50,6 +50,14 @@ def print_report(metrics: dict, title: str) -> None:
                             "always stop"]))
 
 
+def decision_line(model_config: dict) -> str | None:
+    """The spiking models' decision rule in words; None for CNNs (logit > 0)."""
+    margin = model_config.get("decision_margin")
+    if margin is None:
+        return None
+    return f"decision: drive iff drive - stop output spikes >= {int(margin)} (margin chosen on the train split)"
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -63,9 +71,14 @@ def run(args: argparse.Namespace) -> int:
     data = open_data(spec)
     metrics = evaluate_checkpoint(checkpoint, data, batch_size=args.batch_size)
     print_report(metrics, f"{checkpoint.model_name} (seed {checkpoint.seed}) on {spec}, eval mode")
+    rule = decision_line(checkpoint.model_config)
+    if rule:
+        print(rule)
     if args.out:
         write_json(Path(args.out), {"checkpoint": str(args.checkpoint), "data": spec,
                                     "model_name": checkpoint.model_name, "seed": checkpoint.seed,
-                                    "data_config": checkpoint.data_config, "metrics": metrics})
+                                    "data_config": checkpoint.data_config,
+                                    "decision_margin": checkpoint.model_config.get("decision_margin"),
+                                    "metrics": metrics})
         print(f"wrote {args.out}")
     return 0
