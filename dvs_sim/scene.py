@@ -4,7 +4,11 @@ A street at a signalised crossing seen from a car that is stopped or creeping fo
 kerbs, sidewalks, lane markings, buildings, trees, street lamps, a traffic light on the right
 half of the image (red, yellow and green lamps in a dark housing; red turns green at
 `change_time_s`), cars and pedestrians crossing, swaying trees, camera shake, and the weather
-(`dvs_sim.weather`): light, sun, clouds, moving rain, wet road, haze.
+(`dvs_sim.weather`): light, sun, clouds, moving rain, wet road, haze. Distractors that make
+lamp-like events unrelated to the label (another signal head or a pedestrian signal switching,
+the car ahead's indicator and brake lights), veiling glare from a low sun and dimmed lamps are
+drawn per weather; the held-out weather carries them much stronger on purpose, so that the
+out-of-domain split is a real distribution shift (see `dvs_sim.weather`).
 
     params = sample_scene(np.random.default_rng(0), "Noon_Clear", change_time_s=0.4)
     frames = render_frames(params, np.linspace(0, 1, 101))     # uint8 [F, H, W, 3]

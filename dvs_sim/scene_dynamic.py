@@ -1,9 +1,12 @@
 """Per-frame rendering: what moves or changes over the static layer, as smooth functions of t.
 
 Order for one frame at time t: copy the static layer; the traffic-light lamps (state at t) and
-their halo and wet-road reflection; cars, pedestrians and swaying tree crowns far to near,
-each depth-tested against the static layer; rain splashes; the ego-motion zoom and camera
-shake (one separable bilinear resampling); rain streaks in screen space; clip to uint8.
+their halo and wet-road reflection, then those of the distractor signal heads (each switches on
+its own schedule) and the indicator and brake lights of the car waiting ahead; cars,
+pedestrians and swaying tree crowns far to near, each depth-tested against the static layer;
+rain splashes; the ego-motion zoom and camera shake (one separable bilinear resampling); rain
+streaks in screen space; the low sun's veiling glare (fixed in screen space, as light scattered
+in the lens and on the windscreen); clip to uint8.
 
 Every moving thing is an analytic function of t (positions advance linearly, sway and shake are
 sums of sines, rain streaks wrap around the frame, splashes are counter-hashed per cycle), so a
@@ -24,6 +27,41 @@ from dvs_sim.weather import get_weather
 
 LAMP_ON = ((1.25, 0.10, 0.06), (1.2, 0.78, 0.08), (0.16, 1.2, 0.50))     # red, yellow, green
 LAMP_OFF = ((0.16, 0.035, 0.03), (0.15, 0.12, 0.03), (0.03, 0.13, 0.07))
+PED_ON = ((1.25, 0.42, 0.07), (0.85, 1.15, 1.05))      # "don't walk" hand (orange), "walk" (white)
+PED_OFF = ((0.13, 0.06, 0.03), (0.07, 0.09, 0.09))
+INDICATOR_ON = (1.25, 0.55, 0.04)                       # amber
+BRAKE_ON = (1.25, 0.07, 0.04)
+GLARE_THETA0_DEG = 3.0     # keeps the 1 / theta^2 veil finite at the sun (the law holds from ~1.5 deg)
+GLARE_REF_DEG = 10.0       # `Weather.glare` is the veil at this angle from the sun
+
+
+def distractor_state(head: tuple[float, ...], t_s: float) -> int:
+    """Lit lamp of a distractor head (layout in SceneParams.distractors) at time t_s.
+
+    A vehicle head steps green -> yellow -> red -> green; a pedestrian signal toggles.
+    """
+    kind, state0, switch = int(head[0]), int(head[6]), head[7]
+    if t_s < switch:
+        return state0
+    return (state0 + 2) % 3 if kind == 0 else 1 - state0
+
+
+def veiling_glare(p: SceneParams, w) -> np.ndarray | None:
+    """float32 [H, W, 3] veiling luminance of the sun (display units), or None without glare.
+
+    Stiles-Holladay: the veil falls off as 1 / theta^2 with the angle theta from the glare source;
+    `w.glare` is its value at GLARE_REF_DEG, tinted by the sun's colour.
+    """
+    if w.glare <= 0:
+        return None
+    el, az = math.radians(w.sun_elevation_deg), math.radians(w.sun_azimuth_deg)
+    sun = (math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az))
+    u = ((np.arange(p.width, dtype=np.float32) + 0.5) - p.vp_x) / p.focal_px
+    v = (p.horizon_y - (np.arange(p.height, dtype=np.float32) + 0.5)) / p.focal_px
+    dot = (u[None, :] * sun[0] + v[:, None] * sun[1] + sun[2]) / np.sqrt(u[None, :] ** 2 + v[:, None] ** 2 + 1.0)
+    theta = np.degrees(np.arccos(np.clip(dot, -1.0, 1.0)))
+    veil = w.glare * (GLARE_REF_DEG ** 2 + GLARE_THETA0_DEG ** 2) / (theta ** 2 + GLARE_THETA0_DEG ** 2)
+    return (veil[..., None] * np.asarray(w.sun_colour, np.float32)).astype(np.float32)
 
 
 def light_state(p: SceneParams, t_s: float) -> str:
@@ -80,7 +118,15 @@ class Renderer:
             x, z, top = p.far_light
             self.lamps.append(lamp_geometry(self.cam, x, z, top, p.housing_w_m * 0.9, p.housing_h_m * 0.9)
                               + (z, top, p.housing_h_m * 0.9))
+        self.heads = []
+        for head in p.distractors:
+            x, z, top, hw, hh = head[1:6]
+            n = 3 if int(head[0]) == 0 else 2
+            r = self.cam.f * hw * (0.34 if n == 3 else 0.36) / z
+            centres = [(self.cam.x(x, z), self.cam.y(top - hh * (k + 0.5) / n, z)) for k in range(n)]
+            self.heads.append((head, centres, r, z, top, hh))
         self.night = self.w.street_lights > 0.5
+        self.veil = veiling_glare(p, self.w)
 
     # ---------------------------------------------------------------------------- frame
     def frame(self, t_s: float) -> np.ndarray:
@@ -93,6 +139,8 @@ class Renderer:
         self._splashes(img, t)
         img = self._warp(img, t)
         self._rain(img, t)
+        if self.veil is not None:
+            img += self.veil
         img *= 255.0
         img += 0.5
         np.clip(img, 0.0, 255.0, out=img)
@@ -100,23 +148,61 @@ class Renderer:
 
     # ---------------------------------------------------------------------------- lamps
     def _lamps(self, img: np.ndarray, t: float) -> None:
-        p, w, cam = self.p, self.w, self.cam
+        p = self.p
         lit = 0 if light_state(p, t) == "red" else 2
         for centres, r, z, top, hh in self.lamps:
-            for k, (cx, cy) in enumerate(centres):
-                colour = LAMP_ON[k] if k == lit else LAMP_OFF[k]
-                draw.paint(img, draw.ellipse(cx, cy, r, r, p.width, p.height), colour)
-            cx, cy = centres[lit]
-            glow = w.lamp_glow * (0.6 if z > p.light_z_m + 1 else 1.0)
-            draw.add_glow(img, cx, cy, max(1.6 * r, 1.0), LAMP_ON[lit], glow)
-            if self.night:
-                draw.add_glow(img, cx, cy, 3.0 * r, LAMP_ON[lit], 0.15 * glow)
-            if w.wetness > 0:
-                # a lamp at height Y mirrors to the row of -Y on a wet road
-                lamp_y = top - hh * (lit + 0.5) / 3.0
-                ry = cam.y(-lamp_y, z)
-                draw.add_glow(img, cx, ry, max(1.2 * r, 1.0), LAMP_ON[lit], 0.45 * w.wetness * w.lamp_glow,
-                              sigma_y=max(4.0 * r, 2.0))
+            self._signal(img, centres, r, z, top, hh, lit, LAMP_ON, LAMP_OFF, p.lamp_gain)
+        for head, centres, r, z, top, hh in self.heads:
+            on, off = (LAMP_ON, LAMP_OFF) if int(head[0]) == 0 else (PED_ON, PED_OFF)
+            self._signal(img, centres, r, z, top, hh, distractor_state(head, t), on, off, self.w.lamp_gain)
+        for car in p.lead_cars:
+            self._lead_car_lamps(img, car, t)
+
+    def _signal(self, img, centres, r, z, top, hh, lit, on, off, gain) -> None:
+        """One signal head: lamps (lit one at `gain`), halo and wet-road streak of the lit lamp."""
+        p, w, cam = self.p, self.w, self.cam
+        colour_on = np.asarray(on[lit], np.float32) * gain
+        for k, (cx, cy) in enumerate(centres):
+            draw.paint(img, draw.ellipse(cx, cy, r, r, p.width, p.height), colour_on if k == lit else off[k])
+        cx, cy = centres[lit]
+        glow = w.lamp_glow * gain * (0.6 if z > p.light_z_m + 1 else 1.0)
+        draw.add_glow(img, cx, cy, max(1.6 * r, 1.0), on[lit], glow)
+        if self.night:
+            draw.add_glow(img, cx, cy, 3.0 * r, on[lit], 0.15 * glow)
+        if w.wetness > 0:
+            # a lamp at height Y mirrors to the row of -Y on a wet road
+            lamp_y = top - hh * (lit + 0.5) / len(centres)
+            ry = cam.y(-lamp_y, z)
+            draw.add_glow(img, cx, ry, max(1.2 * r, 1.0), on[lit], 0.45 * w.wetness * w.lamp_glow * gain,
+                          sigma_y=max(4.0 * r, 2.0))
+
+    def _lead_car_lamps(self, img, car, t: float) -> None:
+        """Brake lights (on or off, may switch once) and a turn indicator flashing at blink_hz."""
+        x, z, cw, ch = car[:4]
+        side, blink_hz, phase, brake0, switch = car[7:12]
+        cam, W, H, gain = self.cam, self.p.width, self.p.height, self.w.lamp_gain
+        braking = brake0 if (switch < 0 or t < switch) else 1.0 - brake0
+        halo = max(cam.f * 0.12 / z, 1.0)
+        if braking:
+            colour = np.asarray(BRAKE_ON, np.float32) * gain
+            for sgn in (-1, 1):
+                draw.paint(img, draw.rect(cam.x(x + sgn * cw * 0.42 - 0.1, z), cam.y(ch * 0.58, z),
+                                          cam.x(x + sgn * cw * 0.42 + 0.1, z), cam.y(ch * 0.48, z), W, H), colour)
+                draw.add_glow(img, cam.x(x + sgn * cw * 0.42, z), cam.y(ch * 0.53, z), halo, BRAKE_ON,
+                              0.5 * self.w.lamp_glow * gain)
+            draw.paint(img, draw.rect(cam.x(x - 0.15, z), cam.y(ch * 0.99, z), cam.x(x + 0.15, z),
+                                      cam.y(ch * 0.95, z), W, H), colour)
+        if side != 0:
+            # 50 % duty square wave with a ~15 ms rise and fall (a bulb's; LEDs are quicker)
+            level = min(max(0.5 + 8.0 * math.sin(2 * math.pi * blink_hz * t + phase), 0.0), 1.0)
+            if level > 0:
+                # rear indicator: at the outer corner, just below the tail lamp
+                xa, xb = x + side * (cw * 0.5 - 0.02), x + side * (cw * 0.5 - 0.16)
+                draw.paint(img, draw.rect(cam.x(min(xa, xb), z), cam.y(ch * 0.47, z),
+                                          cam.x(max(xa, xb), z), cam.y(ch * 0.39, z), W, H),
+                           np.asarray(INDICATOR_ON, np.float32) * gain, alpha=level)
+                draw.add_glow(img, cam.x(0.5 * (xa + xb), z), cam.y(ch * 0.43, z), halo, INDICATOR_ON,
+                              0.6 * self.w.lamp_glow * gain * level)
 
     # --------------------------------------------------------------------------- agents
     def _movers(self, t: float):

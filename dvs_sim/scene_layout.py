@@ -15,12 +15,12 @@ Clutter is stored as tuples of plain numbers (layouts documented at each field) 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import MISSING, Field, asdict, dataclass, fields, replace
 
 import numpy as np
 
 from dvs_sim.errors import DataError
-from dvs_sim.weather import get_weather
+from dvs_sim.weather import Weather, get_weather
 
 CAR_COLOURS = ((0.72, 0.08, 0.07), (0.92, 0.92, 0.90), (0.07, 0.07, 0.08), (0.62, 0.64, 0.66),
                (0.12, 0.22, 0.55), (0.10, 0.30, 0.18), (0.85, 0.70, 0.10), (0.45, 0.28, 0.18))
@@ -75,6 +75,18 @@ class SceneParams:
     cars: tuple[tuple[float, ...], ...]             # (lane_z_m, x_mid_m, speed_mps, length_m, height_m, rgb)
     oncoming: tuple[tuple[float, ...], ...]         # (x_m, z_mid_m, speed_mps, width_m, height_m, rgb)
     pedestrians: tuple[tuple[float, ...], ...]      # (z_m, x_mid_m, speed_mps, height_m, top rgb, legs rgb, phase)
+    # Distractors: lamps that change on their own schedule, whatever the label (see dvs_sim.weather).
+    # Added after the first data sets, so they have defaults and older parameters still load.
+    # distractors: (kind, x_m, z_m, top_m, housing_w_m, housing_h_m, state0, switch_s); kind 0 = a
+    # vehicle signal head that is not ours (lamps red, yellow, green top to bottom = state 0/1/2;
+    # a switch goes green -> yellow -> red -> green), kind 1 = a pedestrian signal (top lamp
+    # "don't walk" = state 0, bottom lamp "walk" = state 1); it takes its next state at switch_s.
+    distractors: tuple[tuple[float, ...], ...] = ()
+    # lead_cars: (x_m, z_m, width_m, height_m, rgb, indicator_side, blink_hz, blink_phase, brake0,
+    # brake_switch_s): the car waiting ahead, seen from behind; indicator_side -1 left, +1 right,
+    # 0 off; brake lights on (brake0 = 1) or off, swapped at brake_switch_s (-1 = never).
+    lead_cars: tuple[tuple[float, ...], ...] = ()
+    lamp_gain: float = 1.0         # our signal's lamp output reaching the camera (weather x this head)
 
     def __post_init__(self) -> None:
         if self.width < 32 or self.height < 32:
@@ -94,11 +106,15 @@ class SceneParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SceneParams":
-        names = [f.name for f in fields(cls)]
+        names = [f.name for f in fields(cls) if _required(f)]
         missing = [n for n in names if n not in d]
         if missing:
             raise DataError(f"scene parameters lack {', '.join(missing)}")
-        return cls(**{n: _tuplify(d[n]) for n in names})
+        return cls(**{f.name: _tuplify(d[f.name]) for f in fields(cls) if f.name in d})
+
+
+def _required(f: Field) -> bool:
+    return f.default is MISSING and f.default_factory is MISSING
 
 
 def _tuplify(v):
@@ -182,7 +198,8 @@ def sample_scene(rng: np.random.Generator, weather: str, width: int = 512, heigh
                  agents: bool = True, shake: bool = True, ego_motion: bool | None = None) -> SceneParams:
     """Draw one sequence's scene from `rng` (same rng state, same parameters).
 
-    agents=False removes crossing cars, oncoming cars, pedestrians and the sway of trees;
+    agents=False removes crossing cars, oncoming cars, pedestrians, the sway of trees, the car
+    waiting ahead and the distractor signal heads (so that nothing but our light changes);
     shake=False holds the camera still; ego_motion True/False forces creeping/stopped
     (None: stopped or creeping at random).
     """
@@ -338,7 +355,71 @@ def sample_scene(rng: np.random.Generator, weather: str, width: int = 512, heigh
     )
     draft = _tuplify_dict(draft)
     params = SceneParams(**draft)
-    return replace(params, light_box=_light_box(params))
+    params = replace(params, light_box=_light_box(params))
+    # Drawn last, so that adding them left every earlier draw of a seed as it was.
+    extra = _distractor_draws(rng, params, get_weather(weather))
+    if not agents:
+        extra.update(distractors=(), lead_cars=())
+    return replace(params, **extra)
+
+
+def _distractor_draws(rng: np.random.Generator, p: SceneParams, w: Weather) -> dict:
+    """Distractor signal heads, a signalling lead car and this head's lamp gain (see dvs_sim.weather)."""
+    cam = camera_of(p)
+    k = p.width / 512.0
+    bx0, by0, bx1, by1 = p.light_box
+    margin = 3 * k
+    heads = []
+    n_heads = int(rng.random() < w.distractor_share)
+    n_heads += int(n_heads == 1 and rng.random() < w.second_distractor)
+    for _ in range(n_heads):
+        for _try in range(6):
+            kind = int(rng.random() < 0.4)
+            corner = rng.random()
+            if kind == 0:
+                # a turn lane's or the cross street's head: far-right corner, or on a mast nearer
+                if corner < 0.6:
+                    x, z = p.right_kerb_x_m + rng.uniform(0.3, 2.5), p.cross_far_z_m + rng.uniform(0.5, 3.0)
+                else:
+                    x, z = p.right_kerb_x_m + rng.uniform(-1.5, 3.0), p.light_z_m + rng.uniform(-2.0, 4.0)
+                hw = p.housing_w_m * rng.uniform(0.8, 1.0)
+                hh = hw * rng.uniform(2.3, 2.8)
+                top = rng.uniform(3.3, 5.6)
+                state0 = int(rng.integers(3))
+            else:
+                # the pedestrian signal on the near or the far corner, at head height and above
+                z = (p.cross_near_z_m - rng.uniform(0.0, 0.6) if corner < 0.5
+                     else p.cross_far_z_m + rng.uniform(0.2, 1.5))
+                x = p.right_kerb_x_m + rng.uniform(0.2, 1.5)
+                hw = rng.uniform(0.28, 0.36)
+                hh = hw * rng.uniform(1.8, 2.1)
+                top = rng.uniform(2.4, 3.2)
+                state0 = int(rng.integers(2))
+            switch = rng.uniform(0.0, p.duration_s)
+            x0, y0 = cam.x(x - hw / 2, z), cam.y(top, z)
+            x1, y1 = cam.x(x + hw / 2, z), cam.y(top - hh, z)
+            inside = p.width / 2 + 2 * k <= x0 and x1 <= p.width - 2 * k and 0 <= y0 and y1 <= p.height
+            # apart from our light's box; a head above it must stand behind it, or its pole would hide it
+            apart = (x1 < bx0 - margin or x0 > bx1 + margin or y0 > by1 + margin
+                     or (y1 < by0 - margin and z > p.light_z_m + 0.5))
+            if inside and apart and z > 2.0 and (x1 - x0) >= 2.5 * k:
+                heads.append((float(kind), _r(x), _r(z), _r(top), _r(hw), _r(hh), float(state0), _r(switch)))
+                break
+    cars = []
+    if rng.random() < w.indicator_share:
+        # The car queued ahead of us at the red light, in our lane.
+        z_hi = max(p.cross_near_z_m - 2.0, 7.5)
+        x = rng.uniform(p.centre_line_x_m + 1.1, p.right_kerb_x_m - 1.0)
+        z = rng.uniform(6.0, z_hi)
+        side = float(rng.choice((-1.0, 1.0, 1.0)))      # turning right is the commoner case at a corner
+        brake0 = float(rng.random() < 0.7)
+        brake_switch = _r(rng.uniform(0.0, p.duration_s)) if rng.random() < 0.5 else -1.0
+        cars.append((_r(x), _r(z), _r(rng.uniform(1.7, 1.9)), _r(rng.uniform(1.4, 1.6)),
+                     *_colour(rng, CAR_COLOURS), side, _r(rng.uniform(1.3, 1.7)),
+                     _r(rng.uniform(0, 2 * math.pi)), brake0, brake_switch))
+    # One head is brighter than another (LED or bulb, age, dirt on its lens): +-15 % about the weather's.
+    gain = _r(w.lamp_gain * rng.uniform(0.85, 1.15))
+    return dict(distractors=tuple(heads), lead_cars=_tuplify(tuple(cars)), lamp_gain=gain)
 
 
 def _tuplify_dict(d: dict) -> dict:

@@ -1,9 +1,10 @@
 """The static layer of a scene: everything that does not move, rendered once per `SceneParams`.
 
 Sky (gradient, clouds, sun), a far tree line, the road and its junction (asphalt, kerbs,
-sidewalks, markings, grass), buildings, trees, street lamps, fence, parked cars and the traffic
-light's pole and housing, lit by the weather's ambient and sun light with cast shadows, then wet
-reflections and haze. Painting is depth-tested against a z-buffer, so draw order does not matter.
+sidewalks, markings, grass), buildings, trees, street lamps, fence, parked cars, the car waiting
+ahead, and the poles and housings of the traffic light and of any distractor signal heads, lit by
+the weather's ambient and sun light with cast shadows, then wet reflections and haze.
+Painting is depth-tested against a z-buffer, so draw order does not matter.
 
 Output: `StaticLayer.rgb` float32 [H, W, 3] display RGB (may exceed 1 before the final clip)
 and `StaticLayer.depth` float32 [H, W] metres (inf = sky), which moving agents test against.
@@ -97,6 +98,10 @@ def _build(p: SceneParams) -> StaticLayer:
     if p.far_light:
         x, z, top = p.far_light
         _light_pole_and_housing(rgb, depth, x, z, top, p.housing_w_m * 0.9, p.housing_h_m * 0.9, w, cam, p)
+    for head in p.distractors:         # their lamps are drawn per frame (scene_dynamic)
+        _light_pole_and_housing(rgb, depth, head[1], head[2], head[3], head[4], head[5], w, cam, p)
+    for car in p.lead_cars:            # its indicator and brake lights are drawn per frame
+        _parked_car(rgb, depth, car, w, cam, p)
     _reflections(rgb, depth, ground, p, w, rng)
     fw = fog_weight(w, depth)
     fw[~np.isfinite(depth)] = 0.0

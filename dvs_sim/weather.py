@@ -15,6 +15,22 @@ of 0-5 Hz, shot noise given for the darkest parts of the scene). Shot noise here
 (less light reaches the sensor) and darkness. The rates are kept low because CARLA's DVS camera,
 which made the seed data, adds no sensor noise at all; higher rates would swamp the scene's own
 events (0.01-0.015 events per pixel per 100 ms observation in the seed data).
+
+Distractors and glare. A real junction shows more than our own signal: the cross street's or a
+turn lane's signal head and the pedestrian signal change state on their own schedule, and the car
+waiting ahead flashes its turn indicator (about 1.5 Hz) and lifts off or presses its brake. All of
+them make ON/OFF events at small lamp-like blobs in the right half of the image that have nothing
+to do with the label. A low sun near the line of sight veils the scene: light scattered in the
+lens and on the windscreen adds a luminance that falls off as about 1 / theta^2 with the angle
+theta from the sun (the Stiles-Holladay disability-glare law), so our lamp's log-intensity step
+shrinks and it fires fewer events; rain on the lamp's lens and on the windscreen also dims it.
+`distractor_share`, `indicator_share`, `glare` and `lamp_gain` set these per weather.
+
+The held-out weather is made harder on purpose. The four train weathers carry these effects at a
+modest level, so that a model can learn to ignore distractors and cope with some glare; the
+held-out Sunset_HardRain has them much stronger (a distractor signal in nearly every segment,
+often two, most lead cars signalling, a low sun 4 degrees right of straight ahead veiling the
+light, dimmer lamps), a real distribution shift rather than the same task under new colours.
 """
 
 from __future__ import annotations
@@ -64,6 +80,12 @@ class Weather:
     shot_noise_rate_hz: float
     leak_rate_hz: float
     headlights: float = 0.0       # the ego car's own low beams on the road ahead (night)
+    # distractors and glare (see the module docstring); defaults = none of them
+    distractor_share: float = 0.0  # chance that a segment shows a distractor signal head
+    second_distractor: float = 0.0  # chance of a second one, given a first
+    indicator_share: float = 0.0   # chance of a car waiting ahead that signals (indicator, brake lights)
+    glare: float = 0.0            # veiling luminance (display units) 10 degrees from the sun
+    lamp_gain: float = 1.0        # lamp output reaching the camera (rain film on lens and windscreen)
 
 
 WEATHERS: dict[str, Weather] = {
@@ -79,6 +101,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.0, puddles=0.0,
         street_lights=0.0, lit_windows=0.0, lamp_glow=0.35,
         shot_noise_rate_hz=0.01, leak_rate_hz=0.02,
+        distractor_share=0.3, second_distractor=0.1, indicator_share=0.3, glare=0.05, lamp_gain=1.0,
     ),
     "Noon_Cloudy": Weather(
         name="Noon_Cloudy",
@@ -92,6 +115,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.0, puddles=0.0,
         street_lights=0.0, lit_windows=0.0, lamp_glow=0.45,
         shot_noise_rate_hz=0.02, leak_rate_hz=0.02,
+        distractor_share=0.3, second_distractor=0.1, indicator_share=0.3, glare=0.03, lamp_gain=1.0,
     ),
     "Noon_SoftRain": Weather(
         name="Noon_SoftRain",
@@ -105,6 +129,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.45, puddles=0.12,
         street_lights=0.0, lit_windows=0.05, lamp_glow=0.55,
         shot_noise_rate_hz=0.05, leak_rate_hz=0.02,
+        distractor_share=0.3, second_distractor=0.1, indicator_share=0.3, glare=0.06, lamp_gain=0.92,
     ),
     "Noon_HardRain": Weather(
         name="Noon_HardRain",
@@ -118,6 +143,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.9, puddles=0.3,
         street_lights=0.0, lit_windows=0.1, lamp_glow=0.7,
         shot_noise_rate_hz=0.1, leak_rate_hz=0.02,
+        distractor_share=0.3, second_distractor=0.1, indicator_share=0.3, glare=0.08, lamp_gain=0.85,
     ),
     "Sunset_HardRain": Weather(
         name="Sunset_HardRain",
@@ -131,6 +157,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.95, puddles=0.35,
         street_lights=0.3, lit_windows=0.25, lamp_glow=0.8,
         shot_noise_rate_hz=0.2, leak_rate_hz=0.03,
+        distractor_share=0.95, second_distractor=0.6, indicator_share=0.8, glare=0.25, lamp_gain=0.6,
     ),
     "Night": Weather(
         name="Night",
@@ -144,6 +171,7 @@ WEATHERS: dict[str, Weather] = {
         wetness=0.15, puddles=0.0,
         street_lights=1.0, lit_windows=0.4, lamp_glow=1.0,
         shot_noise_rate_hz=1.0, leak_rate_hz=0.05, headlights=0.9,
+        distractor_share=0.3, second_distractor=0.1, indicator_share=0.3, glare=0.0, lamp_gain=1.0,
     ),
 }
 
