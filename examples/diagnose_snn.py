@@ -9,8 +9,9 @@ Checks, each printed and saved:
      silent output is exactly 0.5.
   2. bn-lag: the first BatchNorm's true variance on the train split against the running_var that
      momentum 0.1 gives after k optimiser steps (5 steps an epoch at 60 samples / batch 12).
-  3. decision rules (with --checkpoints): test accuracy of trained spiking checkpoints under the
-     argmax rule (drive rate > stop rate) and the strict "drive rate > 0.5" rule.
+  3. decision rules (with --checkpoints): accuracy of trained spiking checkpoints under their
+     calibrated margin, the argmax rule (margin 1) and the strict "drive rate > 0.5" rule.
+     `--decision-rules-only` runs this check alone, on whatever data the checkpoints name.
   4. --ablation: short trainings (16 channels, 20 epochs, seed 0) of the SNN with and without the
      fixes and of its ReLU twin (every LIF replaced by ReLU, same loss and readout), with
      per-epoch eval accuracy and AUC.
@@ -82,25 +83,37 @@ def check_bn_lag(prepared) -> dict:
                                                          for s, r in zip(steps, running)}}
 
 
-def check_decision_rules(folder: Path, prepared) -> dict:
+def check_decision_rules(folder: Path) -> dict:
+    """Accuracy of every trained spiking checkpoint under three decision rules, per split.
+
+    "calibrated": the checkpoint's own margin (chosen on its train split during training);
+    "argmax": margin 1, most spikes wins and a tie says stop; "drive_rate_gt_0.5": the first
+    corrected SNN's strict rule. Mean class rates per true class show where the rate code sits.
+    """
     import torch
+    from dvs_sim import open_data
     from toolchain.checkpoint import load_checkpoint
-    from toolchain.evaluate import prepare_all
+    from toolchain.evaluate import predict, prepare_all
+    from toolchain.metrics import roc_auc
     results = {}
     for path in sorted(folder.glob("snn*/seed*/checkpoint.pt")):
         ck = load_checkpoint(path)
-        model = ck.build_model()
-        from dvs_sim import open_data
-        data = prepare_all(open_data(ck.data_config["source"]), ck.data_config, ("test_in", "test_out"))
-        row = {}
+        model = ck.build_model().eval()
+        data = prepare_all(open_data(ck.data_config["source"]), ck.data_config)
+        margin = int(ck.model_config.get("decision_margin", 1))
+        row = {"decision_margin": margin}
         for split, (x, y) in data.items():
+            _, difference = predict(model, x)
             with torch.no_grad():
-                rates = model(torch.from_numpy(x)).numpy()
-            row[split] = {"argmax": float(np.mean((rates[:, 1] > rates[:, 0]) == y)),
+                rates = torch.cat([model(torch.from_numpy(x[k:k + 64])) for k in range(0, len(x), 64)]).numpy()
+            row[split] = {"calibrated": float(np.mean((difference >= margin) == y)),
+                          "argmax": float(np.mean((difference >= 1) == y)),
                           "drive_rate_gt_0.5": float(np.mean((rates[:, 1] > 0.5) == y)),
+                          "auc": roc_auc(y, difference),
                           "mean_rates_drive_samples": rates[y == 1].mean(0).round(3).tolist(),
                           "mean_rates_stop_samples": rates[y == 0].mean(0).round(3).tolist()}
         results[str(path.relative_to(folder))] = row
+        print(path, json.dumps(row), flush=True)
     return results
 
 
@@ -165,20 +178,29 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoints", default=None, help="a run_table.py results folder with snn*/seed*/ runs")
     p.add_argument("--ablation", action="store_true")
     p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--decision-rules-only", action="store_true",
+                   help="only check 3 on --checkpoints (any data set the checkpoints name)")
     args = p.parse_args(argv)
     import torch
     torch.set_num_threads(1)
+    command = "python examples/diagnose_snn.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.decision_rules_only:
+        from toolchain.train import write_json
+        if not args.checkpoints:
+            p.error("--decision-rules-only needs --checkpoints")
+        write_json(Path(args.out), {"command": command, "decision_rules": check_decision_rules(Path(args.checkpoints))})
+        return 0
     from toolchain.evaluate import prepare_all
     from dvs_sim import open_data
     from toolchain.preprocess import data_config_for
     from toolchain.train import write_json
     data = open_data("carla-seed")
     prepared = prepare_all(data, data_config_for(data, "carla-seed", "snn", downsample=args.downsample))
-    result = {"command": "python examples/diagnose_snn.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    result = {"command": command,
               "init": check_init(prepared), "bn_lag": check_bn_lag(prepared)}
     print(json.dumps(result, indent=1))
     if args.checkpoints:
-        result["decision_rules"] = check_decision_rules(Path(args.checkpoints), prepared)
+        result["decision_rules"] = check_decision_rules(Path(args.checkpoints))
         print(json.dumps(result["decision_rules"], indent=1))
     if args.ablation:
         result["ablation"] = run_ablation(prepared, args.epochs)
