@@ -93,7 +93,9 @@ def check_decision_rules(folder: Path) -> dict:
     import torch
     from dvs_sim import open_data
     from toolchain.checkpoint import load_checkpoint
-    from toolchain.evaluate import predict, prepare_all
+    from hw_targets.readout import decide_difference
+    from toolchain.decision import count_difference
+    from toolchain.evaluate import prepare_all
     from toolchain.metrics import roc_auc
     results = {}
     for path in sorted(folder.glob("snn*/seed*/checkpoint.pt")):
@@ -103,11 +105,12 @@ def check_decision_rules(folder: Path) -> dict:
         margin = int(ck.model_config.get("decision_margin", 1))
         row = {"decision_margin": margin}
         for split, (x, y) in data.items():
-            _, difference = predict(model, x)
             with torch.no_grad():
-                rates = torch.cat([model(torch.from_numpy(x[k:k + 64])) for k in range(0, len(x), 64)]).numpy()
-            row[split] = {"calibrated": float(np.mean((difference >= margin) == y)),
-                          "argmax": float(np.mean((difference >= 1) == y)),
+                rates = torch.cat([model(torch.from_numpy(x[k:k + 64])) for k in range(0, len(x), 64)])
+            difference = count_difference(model.class_counts(rates, x.shape[1]).numpy())
+            rates = rates.numpy()
+            row[split] = {"calibrated": float(np.mean(decide_difference(difference, margin) == y)),
+                          "argmax": float(np.mean(decide_difference(difference) == y)),
                           "drive_rate_gt_0.5": float(np.mean((rates[:, 1] > 0.5) == y)),
                           "auc": roc_auc(y, difference),
                           "mean_rates_drive_samples": rates[y == 1].mean(0).round(3).tolist(),
