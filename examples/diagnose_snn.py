@@ -93,8 +93,7 @@ def check_decision_rules(folder: Path) -> dict:
     import torch
     from dvs_sim import open_data
     from toolchain.checkpoint import load_checkpoint
-    from hw_targets.readout import decide_difference
-    from toolchain.decision import count_difference
+    from hw_targets.readout import count_difference, decide_difference
     from toolchain.evaluate import prepare_all
     from toolchain.metrics import roc_auc
     results = {}

@@ -52,6 +52,12 @@ def vote_rates(spikes: np.ndarray, vote_size: int, n_classes: int = 2, readout: 
     return counts / float(chosen.shape[0] * vote_size)
 
 
+def count_difference(counts: np.ndarray) -> np.ndarray:
+    """drive - stop spike counts int64 [N] from class counts [N, 2] (the last class against the first)."""
+    counts = np.asarray(counts)
+    return (counts[:, -1] - counts[:, 0]).astype(np.int64)
+
+
 def decide_difference(difference: np.ndarray, margin: int = DEFAULT_MARGIN) -> np.ndarray:
     """Two classes: drive (1) iff drive - stop spike counts int [N] >= margin, else stop (0)."""
     return (np.asarray(difference) >= int(margin)).astype(np.int64)
@@ -65,7 +71,7 @@ def decide_counts(counts: np.ndarray, margin: int = DEFAULT_MARGIN) -> np.ndarra
     if int(margin) != margin:
         raise ValueError(f"decision margin must be a whole number of spikes, got {margin!r}")
     if counts.shape[1] == 2:
-        return decide_difference(counts[:, 1] - counts[:, 0], margin)
+        return decide_difference(count_difference(counts), margin)
     if int(margin) != DEFAULT_MARGIN:
         raise ValueError(f"a decision margin ({margin}) is defined for 2 classes only, "
                          f"the output has {counts.shape[1]}")

@@ -18,12 +18,6 @@ import numpy as np
 from hw_targets.readout import DEFAULT_MARGIN
 
 
-def count_difference(counts: np.ndarray) -> np.ndarray:
-    """drive - stop spike counts int64 [N] from class counts [N, 2]."""
-    counts = np.asarray(counts)
-    return (counts[:, 1] - counts[:, 0]).astype(np.int64)
-
-
 def calibrate_margin(labels: np.ndarray, difference: np.ndarray) -> int:
     """The integer margin with the highest training accuracy; the middle of the best ones.
 

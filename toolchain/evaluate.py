@@ -11,9 +11,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from hw_targets.readout import decide_counts
+from hw_targets.readout import count_difference, decide_counts
 from toolchain import metrics as M
-from toolchain.decision import count_difference
 from toolchain.errors import ToolchainError
 from toolchain.preprocess import prepare_split
 

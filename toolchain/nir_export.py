@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import nir
+from hw_targets import readout as vote_readout
 from hw_targets.errors import NirGraphError
 from hw_targets.nir_io import output_shape, validate_graph
 from toolchain.errors import ToolchainError
@@ -189,7 +190,7 @@ def export_model(model, input_shape: tuple[int, ...], dt: float = DEFAULT_DT,
     model.eval()
     meta = {"vote_size": int(model.vote_size), "n_classes": 2,
             "readout": str(getattr(model, "readout", "all")),
-            "decision_margin": int(getattr(model, "decision_margin", 1))}
+            "decision_margin": int(getattr(model, "decision_margin", vote_readout.DEFAULT_MARGIN))}
     meta.update(metadata or {})
     return export_sequential(model.net, input_shape, dt=dt, metadata=meta)
 
@@ -223,7 +224,7 @@ def export_checkpoint(ckpt_path: str | Path, dt: float = DEFAULT_DT) -> tuple[ni
     info = {"source": str(ckpt_path), "model_name": checkpoint.model_name, "data_config": data_config,
             "dt": float(dt), "timesteps": metadata["timesteps"], "vote_size": int(model.vote_size),
             "input_encoding": str(encoding), "readout": graph.metadata.get("readout", "all"),
-            "decision_margin": int(graph.metadata.get("decision_margin", 1))}
+            "decision_margin": vote_readout.margin_of(graph.metadata)}
     return graph, info
 
 

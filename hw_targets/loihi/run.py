@@ -81,7 +81,7 @@ def simulate_network(net: QNetwork, mapping: Mapping, inputs: np.ndarray, preset
     record = counter.record(model, preset, steps_in)
     counts = readout.vote_counts(output, vote_size, n_classes, readout_mode)
     # per-sample score for ROC AUC: drive-class minus stop-class votes (the report's binary task)
-    record.extra["scores"] = (counts[:, -1] - counts[:, 0]).astype(float).tolist()
+    record.extra["scores"] = readout.count_difference(counts).astype(float).tolist()
     return record, predictions, output
 
 

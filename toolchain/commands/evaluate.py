@@ -42,12 +42,16 @@ def report_rows(metrics: dict) -> list[list[str]]:
     return rows
 
 
-def print_report(metrics: dict, title: str) -> None:
+def print_report(metrics: dict, title: str, model_config: dict | None = None) -> None:
+    """The metrics table, then the spiking decision rule when `model_config` carries one."""
     from tabulate import tabulate
     print(title)
     print(tabulate(report_rows(metrics),
                    headers=["split", "n", "accuracy [95% CI]", "F1", "AUC", "confusion [[TN FP] [FN TP]]",
                             "always stop"]))
+    rule = decision_line(model_config or {})
+    if rule:
+        print(rule)
 
 
 def decision_line(model_config: dict) -> str | None:
@@ -70,10 +74,8 @@ def run(args: argparse.Namespace) -> int:
     spec = args.data or checkpoint.data_config["source"]
     data = open_data(spec)
     metrics = evaluate_checkpoint(checkpoint, data, batch_size=args.batch_size)
-    print_report(metrics, f"{checkpoint.model_name} (seed {checkpoint.seed}) on {spec}, eval mode")
-    rule = decision_line(checkpoint.model_config)
-    if rule:
-        print(rule)
+    print_report(metrics, f"{checkpoint.model_name} (seed {checkpoint.seed}) on {spec}, eval mode",
+                 checkpoint.model_config)
     if args.out:
         write_json(Path(args.out), {"checkpoint": str(args.checkpoint), "data": spec,
                                     "model_name": checkpoint.model_name, "seed": checkpoint.seed,

@@ -69,6 +69,7 @@ def load_target_exporter(target: str):
 def resolve_source(source: str | Path, dt: float | None = None):
     """(graph, info) from a checkpoint or a .nir file."""
     from hw_targets.nir_io import graph_metadata, load_graph
+    from hw_targets.readout import margin_of
 
     path = Path(source)
     if not path.exists():
@@ -81,7 +82,7 @@ def resolve_source(source: str | Path, dt: float | None = None):
         info = {"source": str(path), "model_name": meta.get("model_name"), "data_config": None,
                 "dt": meta.get("dt"), "timesteps": meta.get("timesteps"), "vote_size": meta.get("vote_size"),
                 "input_encoding": meta.get("input_encoding"), "readout": meta.get("readout", "all"),
-                "decision_margin": meta.get("decision_margin", 1)}
+                "decision_margin": margin_of(meta)}
         return graph, info
     from toolchain.nir_export import DEFAULT_DT, export_checkpoint
     return export_checkpoint(path, dt=DEFAULT_DT if dt is None else dt)

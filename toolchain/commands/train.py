@@ -65,7 +65,7 @@ def model_config_from_args(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from toolchain.commands.evaluate import decision_line, print_report
+    from toolchain.commands.evaluate import print_report
     from toolchain.models import check_model_name
     from dvs_sim import open_data
     from toolchain.preprocess import data_config_for
@@ -83,10 +83,8 @@ def run(args: argparse.Namespace) -> int:
                        num_threads=args.threads, calibrate=not args.no_calibrate,
                        precise_bn=not args.no_precise_bn, decision=args.decision)
     checkpoint = load_checkpoint(path)
-    print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)")
-    rule = decision_line(checkpoint.model_config)
-    if rule:
-        print(rule)
+    print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)",
+                 checkpoint.model_config)
     out = path.parent
     print(f"wrote {path}, {out / METRICS_NAME}, {out / CURVES_NAME}")
     return 0
