@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hw_targets.errors import TargetError
+
 READOUTS = ("all", "last")
 DEFAULT_MARGIN = 1      # drive needs strictly more spikes than stop
 
@@ -81,7 +83,15 @@ def decide_counts(counts: np.ndarray, margin: int = DEFAULT_MARGIN) -> np.ndarra
 def margin_of(metadata: dict | None) -> int:
     """The decision margin a graph's (or export's) metadata carries; the default when absent."""
     value = (metadata or {}).get("decision_margin")
-    return DEFAULT_MARGIN if value is None else int(value)
+    if value is None:
+        return DEFAULT_MARGIN
+    try:
+        margin = int(value)
+    except (TypeError, ValueError):
+        margin = None
+    if margin is None or margin != value:
+        raise TargetError(f"graph metadata 'decision_margin' must be a whole number of spikes, got {value!r}")
+    return margin
 
 
 def decide(spikes: np.ndarray, vote_size: int, n_classes: int = 2, readout: str = "all",

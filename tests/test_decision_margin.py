@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from hw_targets import nir_io, readout
+from hw_targets.errors import TargetError
 from hw_targets.loihi import synthetic
 from hw_targets.loihi.export import export_target as loihi_export
 from hw_targets.loihi.run import simulate_dir as loihi_simulate
@@ -60,6 +61,9 @@ def test_rule_refuses_margins_it_cannot_apply():
         readout.decide_counts(np.array([[1, 2]]), margin=0.5)
     assert readout.decide_counts(np.array([[3, 1, 2]])).tolist() == [0]
     assert readout.margin_of({}) == 1 and readout.margin_of({"decision_margin": np.int64(-3)}) == -3
+    for bad in ("two", 0.5, [1]):
+        with pytest.raises(TargetError, match="'decision_margin' must be a whole number"):
+            readout.margin_of({"decision_margin": bad})
 
 
 def test_torch_model_export_and_reference_share_the_margin(tmp_path):
