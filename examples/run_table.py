@@ -1,14 +1,18 @@
 """The closing-note table: every model x several seeds on one data set, mean and spread.
 
-    python examples/run_table.py --data carla-seed --seeds 0 1 2 --epochs 30 --downsample 4 \
-        --out examples/results/carla_seed
+    python examples/run_table.py --data carla-seed --seeds 0 1 2 3 4 --epochs 30 --downsample 4 \
+        --chip --out examples/results/carla_seed
 
 Trains each (model, seed) with toolchain.train.train_model into OUT/<model>/seed<k>/ and skips
 runs whose metrics.json already exists, so an interrupted table resumes where it stopped. Each run
 is one task (toolchain.sweep): --workers N trains N at once on this machine, --executor ray on a
 Ray cluster (docs/scale-out.md); a run's folder appears whole when it is done, never half-written.
-Writes OUT/table.json (every run's final eval-mode metrics plus the aggregates) and
-OUT/table.md (mean +- sample standard deviation over seeds, with the always-stop baseline).
+Every model trains with its registered settings (learning rate, chip grid: toolchain.models) unless
+an option overrides them. With --chip each spiking model with a target is also exported to it and
+run on its simulator (toolchain.chip_check: chip accuracy, and the decisions it takes differently
+from the torch model). Writes OUT/table.json (every run's final eval-mode metrics plus the
+aggregates) and OUT/table.md (mean +- sample standard deviation over seeds, with the always-stop
+baseline).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-MODELS = ("snn", "snn-deployable", "cnn-dvs", "cnn-rgb")
+MODELS = ("snn", "snn-deployable", "snn-truenorth", "cnn-dvs", "cnn-rgb")
 SPLITS = ("test_in", "test_out", "test")
 SPLIT_TITLES = {"test_in": "in-domain", "test_out": "out-of-domain", "test": "all test"}
 METRICS = ("accuracy", "f1", "auc")
@@ -37,12 +41,23 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--models", nargs="+", default=list(MODELS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--model-epochs", default="{}",
+                   help='JSON of epochs per model where they differ from --epochs, e.g. \'{"snn-truenorth": 30}\'')
     p.add_argument("--downsample", type=int, default=4)
     p.add_argument("--timesteps", type=int, default=2)
     p.add_argument("--channels", type=int, default=64)
     p.add_argument("--hidden", type=int, default=512)
-    p.add_argument("--batch-size", type=int, default=12)
-    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--model-config", default="{}",
+                   help='JSON of model options per model, e.g. \'{"cnn-dvs": {"channels": 16}}\'')
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--lr", type=float, default=None, help="learning rate of every model (default: each model's own)")
+    p.add_argument("--lr-schedule", choices=("constant", "cosine"), default="cosine")
+    p.add_argument("--loss", choices=("ce", "mse"), default="ce", help="spiking models' loss")
+    p.add_argument("--chip-grid", choices=("loihi", "none"), default=None,
+                   help="spiking models: chip-grid fine-tuning (default: each model's own)")
+    p.add_argument("--grid-epochs", type=int, default=5)
+    p.add_argument("--chip", action="store_true",
+                   help="also run each spiking model that has a target on its chip simulator")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--spiking-config", default="{}",
@@ -63,21 +78,46 @@ def model_config(name: str, args: argparse.Namespace) -> dict:
     config = {"channels": args.channels, "hidden": args.hidden}
     if model_kind(name) == "spiking":
         config.update(json.loads(args.spiking_config))
+    config.update(json.loads(args.model_config).get(name, {}))
     return config
 
 
 def lr_for(name: str, args: argparse.Namespace) -> float:
-    from toolchain.models import model_kind
+    from toolchain.models import model_kind, training_defaults
     if model_kind(name) == "spiking" and args.spiking_lr:
         return args.spiking_lr
-    return args.lr
+    return args.lr if args.lr is not None else training_defaults(name).get("lr", 1e-3)
 
 
 def epochs_for(name: str, args: argparse.Namespace) -> int:
     from toolchain.models import model_kind
+    given = json.loads(args.model_epochs)
+    if name in given:
+        return int(given[name])
     if model_kind(name) == "spiking" and args.spiking_epochs:
         return args.spiking_epochs
     return args.epochs
+
+
+def train_options(name: str, args: argparse.Namespace) -> dict:
+    """The keywords of toolchain.train.train_model for one model (its registered settings by default)."""
+    from toolchain.models import model_kind, training_defaults
+    options = {"batch_size": args.batch_size, "lr": lr_for(name, args), "augment": not args.no_augment,
+               "decision": args.decision, "lr_schedule": args.lr_schedule}
+    if model_kind(name) == "spiking":
+        grid = args.chip_grid or training_defaults(name).get("chip_grid", "none")
+        options.update(loss=args.loss, chip_grid=grid, grid_epochs=args.grid_epochs if grid != "none" else 0)
+    return options
+
+
+def has_chip(name: str) -> bool:
+    from toolchain.chip_check import target_for_model
+    from toolchain.errors import ToolchainError
+    try:
+        target_for_model(name)
+        return True
+    except ToolchainError:
+        return False
 
 
 def summarise(values: list[float]) -> dict:
@@ -103,15 +143,22 @@ def fmt_accuracy(stat: dict, samples: int) -> str:
     return f"{fmt(stat)} [{low:.2f}, {high:.2f}]"
 
 
+def settings_line(name: str, args: argparse.Namespace) -> str:
+    options = train_options(name, args)
+    grid = options.get("chip_grid", "none")
+    extra = f", then {options['grid_epochs']} on the {grid} grid" if grid != "none" else ""
+    return (f"{name}: {epochs_for(name, args)} epochs{extra}, Adam lr {options['lr']:g} ({options['lr_schedule']}), "
+            f"batch {options['batch_size']}, config {json.dumps(model_config(name, args), sort_keys=True)}")
+
+
 def markdown(rows: dict, always_stop: dict, args: argparse.Namespace, command: str) -> str:
     lines = [f"# {args.data}: mean ± sample std over seeds (final epoch, eval mode)", "",
              f"Command: `{command}`", "",
-             f"Input: right half, {args.downsample}x average-pooled, T = {args.timesteps}; "
-             f"CNNs {args.epochs} epochs, Adam lr {args.lr}; spiking models {args.spiking_epochs or args.epochs} epochs, "
-             f"lr {args.spiking_lr or args.lr}, options {args.spiking_config}, decision {args.decision}; "
-             f"batch {args.batch_size}, channels {args.channels}, hidden {args.hidden}.",
-             "", "Accuracy cells: mean ± sample std over seeds [Wilson 95 % interval of a single run scoring "
-             "the mean on that split's samples: the test-set sampling uncertainty].", ""]
+             f"Input: right half, {args.downsample}x average-pooled, T = {args.timesteps}; spiking models' loss "
+             f"{args.loss}, decision {args.decision}.", ""]
+    lines += [f"- {settings_line(name, args)}" for name in rows]
+    lines += ["", "Accuracy cells: mean ± sample std over seeds [Wilson 95 % interval of a single run scoring "
+              "the mean on that split's samples: the test-set sampling uncertainty].", ""]
     header = "| model | seeds | " + " | ".join(f"{SPLIT_TITLES[s]} {m}" for s in SPLITS[:2] for m in ("acc", "F1", "AUC")) + \
              " | all-test acc | s/epoch (measured) |"
     lines += [header, "|" + "---|" * (header.count("|") - 1)]
@@ -124,7 +171,38 @@ def markdown(rows: dict, always_stop: dict, args: argparse.Namespace, command: s
     lines.append("| always stop | - | " + " | ".join(f"{always_stop[s]:.3f} | 0.000 | 0.500" for s in SPLITS[:2])
                  + f" | {always_stop['test']:.3f} | - |")
     lines += ["", "Per-split sample counts: " + ", ".join(f"{s} {always_stop['samples'][s]}" for s in SPLITS), ""]
+    chips = {name: agg["chip"] for name, agg in rows.items() if agg.get("chip")}
+    if chips:
+        lines += ["## On the chip simulators", "",
+                  "Each checkpoint exported to its model's target and run bit-accurately on the test splits "
+                  "(toolchain.chip_check). Accuracy: mean ± std over seeds, (min over seeds); 'differ': test "
+                  "decisions the chip takes otherwise than the torch model, summed over seeds (of them, off a tie: "
+                  "where torch's drive-minus-stop count is not within one spike of the margin). Energy per "
+                  "inference: modelled, the target's default preset.", "",
+                  "| model | target | seeds | in-domain acc | out-of-domain acc | all-test acc | all-test AUC | "
+                  "differ (off a tie) | energy per inference (modelled) |", "|---|---|---|---|---|---|---|---|---|"]
+        for name, chip in chips.items():
+            cells = [f"{fmt(chip[s]['chip_accuracy'])} ({chip[s]['chip_accuracy']['min']:.3f})" for s in SPLITS]
+            lines.append(f"| {name} | {chip['target']} | {chip['seeds']} | " + " | ".join(cells) +
+                         f" | {fmt(chip['test']['chip_auc'])} | {chip['test']['decisions_differ']} "
+                         f"({chip['test']['decisions_differ_off_tie']}) | {chip['energy_uj']['mean']:.2f} µJ |")
+        lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def aggregate_chip(by_seed_chip: dict) -> dict | None:
+    """Chip results of one model over seeds: accuracy/AUC statistics, summed decision differences."""
+    if not by_seed_chip:
+        return None
+    runs = list(by_seed_chip.values())
+    out = {"target": runs[0]["target"], "seeds": len(runs),
+           "energy_uj": summarise([r["energy_per_inference"]["value"] * 1e6 for r in runs if r["energy_per_inference"]])}
+    for split in SPLITS:
+        out[split] = {k: summarise([r["splits"][split][k] for r in runs]) for k in ("chip_accuracy", "chip_auc",
+                                                                                   "torch_accuracy")}
+        out[split]["decisions_differ"] = int(sum(r["splits"][split]["decisions_differ"] for r in runs))
+        out[split]["decisions_differ_off_tie"] = int(sum(r["splits"][split]["decisions_differ_off_tie"] for r in runs))
+    return out
 
 
 def cell_dir(out: Path, model: str, seed: int) -> Path:
@@ -147,7 +225,7 @@ def run(argv=None) -> int:
     from dvs_sim.dataset import CARLA_SEED_SPEC
     from toolchain.executor import executor_from_args
     from toolchain.preprocess import data_config_for
-    from toolchain.sweep import SweepCell, train_cell, write_cell
+    from toolchain.sweep import CHIP_FILE, SweepCell, train_cell, write_cell
     from toolchain.train import METRICS_NAME, write_json
 
     out = Path(args.out)
@@ -169,9 +247,8 @@ def run(argv=None) -> int:
             todo.append(SweepCell(
                 model=name, seed=seed, data=data_spec, data_config=data_config, model_config=model_config(name, args),
                 epochs=epochs_for(name, args), threads=args.threads,
-                progress=in_this_process and sys.stderr.isatty(),
-                train_options={"batch_size": args.batch_size, "lr": lr_for(name, args),
-                               "augment": not args.no_augment, "decision": args.decision}))
+                progress=in_this_process and sys.stderr.isatty(), train_options=train_options(name, args),
+                chip=args.chip and has_chip(name)))
     if todo:
         with executor_from_args(args, default_workers=1) as executor:
             for index, result in executor.map_unordered(train_cell, todo, desc="runs"):
@@ -179,11 +256,15 @@ def run(argv=None) -> int:
                 write_cell(result, cell_dir(out, cell.model, cell.seed))
                 print(f"{cell.model} seed {cell.seed}: {result.seconds:.0f} s", flush=True)
     runs: dict = {}
+    chips: dict = {}
     for name in args.models:
         for seed in args.seeds:
             metrics = cell_dir(out, name, seed) / METRICS_NAME
             if metrics.is_file():
                 runs.setdefault(name, {})[seed] = json.loads(metrics.read_text())
+            chip = cell_dir(out, name, seed) / CHIP_FILE
+            if chip.is_file():
+                chips.setdefault(name, {})[seed] = json.loads(chip.read_text())
 
     rows, always_stop = {}, {"samples": {}}
     for name, by_seed in runs.items():
@@ -196,6 +277,7 @@ def run(argv=None) -> int:
                 always_stop[split] = first["always_stop_accuracy"]
                 always_stop["samples"][split] = first["samples"]
         agg["seeds"] = sorted(by_seed)
+        agg["chip"] = aggregate_chip(chips.get(name, {}))
         agg["seconds_per_epoch"] = float(np.mean([np.mean([h["train_seconds_measured"] for h in r["history"]])
                                                   for r in by_seed.values()]))
         rows[name] = agg
@@ -208,7 +290,8 @@ def run(argv=None) -> int:
 
     payload = {"command": command, "args": vars(args), "aggregate": rows, "always_stop": always_stop,
                "missing_runs": missing,
-               "runs": {n: {str(s): {"metrics": r["metrics"], "history": r["history"]} for s, r in by.items()}
+               "runs": {n: {str(s): {"metrics": r["metrics"], "history": r["history"], "chip_grid": r.get("chip_grid"),
+                                     "chip": chips.get(n, {}).get(s)} for s, r in by.items()}
                         for n, by in runs.items()}}
     write_json(out / "table.json", payload)
     text = markdown(rows, always_stop, args, command)

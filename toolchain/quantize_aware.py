@@ -129,9 +129,24 @@ class LoihiGridLayer(nn.Module):
         return out.view(x.shape[0], x.shape[1], *out.shape[1:])
 
 
+def grid_obstacle(net: nn.Sequential) -> str | None:
+    """Why `net` cannot train on the Loihi grid as the quantizer maps it, or None.
+
+    The quantizer folds a pooling layer into the synapses after it, so that layer's chip weights are
+    not its own weights on a grid; the grid here is per weight layer."""
+    for index, module in enumerate(net):
+        if isinstance(module, (nn.AvgPool2d, nn.MaxPool2d)):
+            return (f"layer {index} ({type(module).__name__}): pooling folds into the next layer's chip weights; "
+                    "chip-grid training needs stride-2 convolutions (snn-deployable --pooling stride)")
+    return None
+
+
 def wrap_loihi_grid(model: nn.Module) -> None:
     """Replace each weight layer of model.net (BN already folded) by a LoihiGridLayer (in place)."""
     net = model.net
+    obstacle = grid_obstacle(net)
+    if obstacle:
+        raise ToolchainError(obstacle)
     for index, module, follower in _weight_layers(net):
         net[index] = LoihiGridLayer(module, float(net[follower].v_threshold))
 

@@ -33,7 +33,10 @@ class SweepCell:
     train_options: dict = field(default_factory=dict)   # further keywords of toolchain.train.train_model
     threads: int = 1
     progress: bool = False             # per-epoch bar: only where the cell runs in the command's own process
+    chip: bool = False                 # also export to the model's target and compare there (toolchain.chip_check)
 
+
+CHIP_FILE = "chip.json"
 
 @dataclass(frozen=True)
 class CellResult:
@@ -58,8 +61,14 @@ def train_cell(cell: SweepCell) -> CellResult:
         _prepared[key] = prepare_all(data, cell.data_config)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="snn-deploy-cell-") as tmp:
-        train_model(cell.model, data, cell.data_config, cell.model_config, cell.epochs, cell.seed, tmp,
-                    prepared=_prepared[key], progress=cell.progress, num_threads=cell.threads, **cell.train_options)
+        path = train_model(cell.model, data, cell.data_config, cell.model_config, cell.epochs, cell.seed, tmp,
+                           prepared=_prepared[key], progress=cell.progress, num_threads=cell.threads,
+                           **cell.train_options)
+        if cell.chip:
+            from toolchain.chip_check import check_on_chip
+            from toolchain.train import write_json
+
+            write_json(Path(tmp) / CHIP_FILE, check_on_chip(path, _prepared[key]))
         root = Path(tmp)
         files = {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
     return CellResult(files=files, seconds=time.perf_counter() - started)

@@ -198,17 +198,14 @@ def _train_on_chip_grid(model: torch.nn.Module, config: dict, phase: _Phase, chi
     qa.fold_batchnorm(model)
     qa.wrap_loihi_grid(model)
     phase.run(model, lr, "cosine", epochs, history, bar, precise_bn=False, stage=f"{chip_grid}-grid")
+    # Memoryless nets are exact in chip units; with a membrane decay the chip's shifts round where torch
+    # multiplies, so the baked model is the chip's integers but its decisions may differ near a threshold.
     exact = qa.state_reset_every_step(model)
-    if exact:
-        thresholds = qa.bake_loihi_units(model)
-        qa.check_exact(model)
-        config.update(batch_norm=False, v_thresholds=thresholds, chip_grid=chip_grid)
-        # the decision margin is a spike count: it carries over to chip units unchanged
-    else:
-        raise ToolchainError("chip-grid training keeps the model in chip units only for memoryless neurons "
-                             "(state_reset 'observation' at one step per observation); use --chip-grid none")
+    thresholds = qa.bake_loihi_units(model)
+    qa.check_exact(model)
+    config.update(batch_norm=False, v_thresholds=thresholds, chip_grid=chip_grid)
     grid_metrics = evaluate_prepared(model, phase.prepared, phase.eval_batch_size)
-    return {"target": chip_grid, "epochs": epochs, "lr": lr, "chip_units": exact,
+    return {"target": chip_grid, "epochs": epochs, "lr": lr, "chip_units": True, "exact_on_chip": exact,
             "splits": qa.grid_metrics_note(float_metrics, grid_metrics)}
 
 

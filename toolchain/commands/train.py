@@ -96,6 +96,11 @@ def run(args: argparse.Namespace) -> int:
     model_config = model_config_from_args(args)
     own = training_defaults(args.model)
     chip_grid = args.chip_grid or own.get("chip_grid", "none")
+    if args.chip_grid is None and chip_grid != "none" and model_config.get("pooling") == "avgpool":
+        # the model's default grid assumes stride-2 convolutions (toolchain.quantize_aware.grid_obstacle)
+        print("note: --pooling avgpool trains without chip-grid fine-tuning (pooling folds into the next "
+              "layer's chip weights)")
+        chip_grid = "none"
     lr = args.lr if args.lr is not None else own.get("lr", 1e-3)
     data = open_data(args.data)
     data_config = data_config_for(data, args.data, args.model, downsample=args.downsample,

@@ -2,7 +2,10 @@
 
 TrueNorth gives a neuron at most 128 inputs (256 axons, a positive- and a negative-type copy of
 each input) and integer, additive-only neuron dynamics. Following Esser et al. (PNAS 2016):
-- every convolution is grouped so that (in_channels / groups) * 3 * 3 <= 128 (here 72 or 18);
+- every convolution is grouped so that (in_channels / groups) * 3 * 3 <= 128: by default ("auto")
+  with the fewest groups that fit, since every extra split cuts the channels a neuron can combine
+  (measured: fixed groups [1, 2, 4, 8, 8] left a 32-channel net at 0.76 train accuracy on 100
+  samples where the fewest groups, [1, 1, 2, 2, 4], reached 0.9);
 - weights are ternary {-alpha, 0, +alpha} per output channel in the forward pass, trained with a
   straight-through estimator (TWN rule: zero below 0.7 * mean |w|, Li & Liu 2016). The
   ternarisation is a `torch.nn.utils.parametrize` parametrization, so `conv.weight` *is* the
@@ -41,7 +44,7 @@ DEFAULTS: dict = {
     "height": 144,
     "width": 128,
     "channels": 64,          # widest conv; blocks use [c/4, c/2, c/2, c, c]
-    "groups": [1, 2, 4, 8, 8],
+    "groups": "auto",        # or one entry per block
     "vote_size": 10,
     "readout": "observation",     # see toolchain.models.snn.SNN_DEFAULTS
     "state_reset": "observation", # an interval of one step is a memoryless TrueNorth neuron (exact)
@@ -94,6 +97,20 @@ def head_mask(features: int, outputs: int, vote_size: int, fan_in: int) -> torch
     return mask
 
 
+def fewest_groups(inputs: list[int], outputs: list[int], kernel: int = 9) -> list[int]:
+    """Per block the smallest group count dividing both channel counts with (inputs / g) * kernel within
+    TrueNorth's fan-in; ToolchainError naming the block when none does."""
+    chosen = []
+    for i, (c_in, c_out) in enumerate(zip(inputs, outputs)):
+        g = next((g for g in range(1, c_in + 1) if c_in % g == 0 and c_out % g == 0
+                  and c_in // g * kernel <= FAN_IN_LIMIT), None)
+        if g is None:
+            raise ToolchainError(f"snn-truenorth block {i}: no group count divides {c_in} and {c_out} channels "
+                                 f"with a fan-in within TrueNorth's {FAN_IN_LIMIT}; choose other channels")
+        chosen.append(g)
+    return chosen
+
+
 def _widths(channels: int) -> list[int]:
     return [max(1, channels // 4), max(1, channels // 2), max(1, channels // 2), channels, channels]
 
@@ -107,7 +124,8 @@ def build_snn_truenorth(model_config: dict) -> SpikingVoteClassifier:
     if config["plif"]:
         raise ToolchainError("snn-truenorth uses IF neurons; --plif does not apply")
     widths = _widths(int(config["channels"]))
-    groups = list(config["groups"])
+    groups = (fewest_groups([int(config["in_channels"])] + widths[:-1], widths)
+              if config["groups"] == "auto" else list(config["groups"]))
     if len(groups) != len(widths):
         raise ToolchainError(f"snn-truenorth: groups needs {len(widths)} entries, got {groups}")
     check_input_size("snn-truenorth", config["height"], config["width"], len(widths))
