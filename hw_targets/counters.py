@@ -4,38 +4,54 @@ Counts are per inference (one sample), averaged over the samples simulated. Ener
 are `Figure`s that always say whether they were measured or modelled, in which unit, and where
 their constants come from.
 
-Vocabulary (schema v2; NeuroBench's names where a concept has one, Yik et al., Nat. Commun. 2025):
+Vocabulary (schema v3): NeuroBench's metric names (Yik et al., "The neurobench framework for
+benchmarking neuromorphic computing algorithms and systems", Nature Communications 16, 1545, 2025;
+arXiv 2304.04640), defined in docs/design.md section 5:
 - `neurons` are the model's (logical) neurons of a layer; `neurons_hardware` the neurons the
   hardware holds for them (TrueNorth duplicates a neuron per destination; elsewhere the same number);
-- `synaptic_operations`: synapses reached by spikes; `macs` / `acs`: multiply-accumulates of a dense
-  runtime and spike-driven accumulates; `membrane_updates_active` / `_inactive`: neuron state updates
-  with and without input; `spikes_out`: spikes the layer's hardware neurons sent (copies included);
-  `hops`: mesh hops of those spikes; `cores`: cores the layer occupies;
-- energy breakdown keys name the part of the model they price, in the Figure's unit: `ENERGY_PARTS`;
+- synaptic operations, NeuroBench's three kinds: `effective_macs` (multiply-accumulates of nonzero
+  non-binary inputs), `effective_acs` (accumulates of binary inputs: spikes), and
+  `dense_synaptic_operations` (every connection at every step, zeros included, what hardware
+  without sparsity support executes); `synaptic_operations` is the effective total
+  (`effective_macs + effective_acs`);
+- `membrane_updates_active` / `_inactive`: neuron state updates with and without input; `spikes_out`:
+  spikes the layer's hardware neurons sent (copies included); `hops`: mesh hops of those spikes;
+  `cores`: cores the layer occupies;
+- per record: `activation_sparsity` (share of neuron outputs that are zero over all neurons and
+  input timesteps), `connection_sparsity` (share of zero weights), `footprint` (bytes the model's
+  parameters occupy where it runs);
+- energy breakdown keys name the part of the model they price, in the Figure's unit: every energy
+  Figure carries all of `ENERGY_PARTS` (0 where the platform has no such cost), grouped for the report
+  by `ENERGY_GROUPS`;
 - `timesteps` are the input's steps per inference, `run_timesteps` the steps the hardware runs for
   them (input plus the pipeline delay of its layers).
-Version 1 files (older names, metrics and compute-only energy inside `extra`) still read.
+Version 1 and 2 files (older names) still read: their names are aliases of the current ones.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
 from dvs_sim.atomic import read_json, write_json
 from hw_targets.errors import TargetError
 
-SCHEMA = "snn-deploy/counters/v2"
+SCHEMA = "snn-deploy/counters/v3"
+SCHEMA_V2 = "snn-deploy/counters/v2"
 SCHEMA_V1 = "snn-deploy/counters/v1"
 
 Kind = Literal["measured", "modelled"]
 
 ENERGY_PARTS = ("synaptic_operations", "membrane_updates", "spikes_out", "messages", "hops", "static",
-                "macs", "acs", "weights", "activations")
-TOTALS = ("synaptic_operations", "macs", "acs", "spikes_out", "membrane_updates_active",
-          "membrane_updates_inactive", "hops")
+                "weights", "activations")
+# The report's stacked breakdown: one colour per group, the same for every platform.
+ENERGY_GROUPS = {"synaptic operations": ("synaptic_operations",), "neuron updates": ("membrane_updates",),
+                 "routing": ("spikes_out", "messages", "hops"), "static": ("static",),
+                 "memory": ("weights", "activations")}
+TOTALS = ("synaptic_operations", "effective_macs", "effective_acs", "dense_synaptic_operations", "spikes_out",
+          "membrane_updates_active", "membrane_updates_inactive", "hops")
 # Numbers that count over the whole run rather than per inference: merged by summing.
 RUN_TOTALS = frozenset({"samples", "potential_saturations"})
 # Lists with one entry per sample, in sample order: merged by concatenating.
@@ -48,6 +64,8 @@ _V1_BREAKDOWN = {"synaptic_ops": "synaptic_operations", "synaptic_j": "synaptic_
                  "neuron_updates": "membrane_updates", "lif_update_j": "membrane_updates", "hops_j": "hops",
                  "static_j": "static", "mac_j": "macs", "ac_j": "acs", "weights_j": "weights",
                  "activations_j": "activations"}
+# Version 2 energy keys -> version 3 (the MAC and AC energy of a CPU/GPU are its synaptic operations').
+_V2_BREAKDOWN = {"macs": "synaptic_operations", "acs": "synaptic_operations"}
 
 
 @dataclass(frozen=True)
@@ -73,9 +91,10 @@ class LayerCounts:
     neurons: int = 0
     neurons_hardware: int = 0
     synapses: int = 0              # stored connections (crossbar points, weights)
-    synaptic_operations: float = 0.0
-    macs: float = 0.0
-    acs: float = 0.0
+    synaptic_operations: float = 0.0          # effective: effective_macs + effective_acs
+    effective_macs: float = 0.0
+    effective_acs: float = 0.0
+    dense_synaptic_operations: float = 0.0
     spikes_out: float = 0.0
     membrane_updates_active: float = 0.0
     membrane_updates_inactive: float = 0.0
@@ -88,9 +107,42 @@ class LayerCounts:
         return self.spikes_out / (self.neurons_hardware * timesteps) if self.neurons_hardware and timesteps else None
 
 
+def spike_input_counts(layer: LayerCounts, timesteps: int) -> None:
+    """NeuroBench's split of a spike-driven layer's synaptic operations, filled in place.
+
+    On a neuromorphic chip every input is a spike, so all its synaptic operations are effective
+    ACs; a dense implementation would evaluate every stored synapse at every input step.
+    """
+    if not (layer.effective_macs or layer.effective_acs):
+        layer.effective_acs = layer.synaptic_operations
+    if not layer.dense_synaptic_operations:
+        layer.dense_synaptic_operations = float(layer.synapses) * timesteps
+
+
+def activation_sparsity(layers: list[LayerCounts], timesteps: int) -> float | None:
+    """Share of (hardware) neuron outputs that are zero over the input timesteps (NeuroBench's
+    activation sparsity of a spiking network); None where no layer has neurons."""
+    outputs = sum(layer.neurons_hardware for layer in layers) * timesteps
+    if not outputs:
+        return None
+    return 1.0 - sum(layer.spikes_out for layer in layers) / outputs
+
+
+def _full_breakdown(figure: Figure | None) -> Figure | None:
+    """An energy Figure with every key of ENERGY_PARTS (0 where the platform has no such cost)."""
+    if figure is None:
+        return None
+    unknown = sorted(set(figure.breakdown) - set(ENERGY_PARTS))
+    if unknown:
+        raise ValueError(f"energy breakdown keys {unknown} are not in the counter vocabulary {list(ENERGY_PARTS)}")
+    if set(figure.breakdown) == set(ENERGY_PARTS):
+        return figure
+    return replace(figure, breakdown={k: float(figure.breakdown.get(k, 0.0)) for k in ENERGY_PARTS})
+
+
 @dataclass
 class CounterRecord:
-    """Per-inference counters of one model on one target (schema `snn-deploy/counters/v2`)."""
+    """Per-inference counters of one model on one target (schema `snn-deploy/counters/v3`)."""
 
     target: str                    # "loihi", "truenorth", "cpu-onnxruntime", "cpu-torch", "cuda-torch"
     model: str
@@ -106,12 +158,26 @@ class CounterRecord:
     resources: dict[str, float] = field(default_factory=dict)   # cores, chips, bytes of weights ...
     accuracy: dict[str, float] = field(default_factory=dict)    # split -> accuracy on this target
     metrics: dict[str, dict] = field(default_factory=dict)      # split -> classification report
+    activation_sparsity: float | None = None
+    connection_sparsity: float | None = None
+    footprint: float | None = None                              # bytes
     extra: dict = field(default_factory=dict)                   # what only this target reports
+
+    def __post_init__(self) -> None:
+        self._full_breakdowns()
+
+    def _full_breakdowns(self) -> None:
+        """Every energy Figure with the whole vocabulary (also after a Figure was replaced)."""
+        self.energy = _full_breakdown(self.energy)
+        self.energy_compute_only = _full_breakdown(self.energy_compute_only)
+        self.costs_by_preset = {name: {k: _full_breakdown(v) if k == "energy" else v for k, v in costs.items()}
+                                for name, costs in self.costs_by_preset.items()}
 
     def totals(self) -> dict[str, float]:
         return {k: float(sum(getattr(layer, k) for layer in self.layers)) for k in TOTALS}
 
     def to_dict(self) -> dict:
+        self._full_breakdowns()
         data = asdict(self)
         data["schema"] = SCHEMA
         data["totals"] = self.totals()
@@ -124,7 +190,9 @@ class CounterRecord:
     def from_dict(cls, data: dict) -> "CounterRecord":
         schema = data.get("schema")
         if schema == SCHEMA_V1:
-            data = _from_v1(data)
+            data = _from_v2(_from_v1(data))
+        elif schema == SCHEMA_V2:
+            data = _from_v2(data)
         elif schema != SCHEMA:
             raise ValueError(f"not a counter record: schema {schema!r}, expected {SCHEMA!r}")
         fields = {k: v for k, v in data.items() if k not in ("schema", "totals")}
@@ -141,10 +209,15 @@ class CounterRecord:
         return cls.from_dict(read_json(path))
 
 
-def _figure_v1(figure: dict | None) -> dict | None:
+def _figure_renamed(figure: dict | None, names: dict[str, str], drop: tuple[str, ...] = ()) -> dict | None:
+    """A Figure dict with its breakdown keys renamed (values of keys that merge are added)."""
     if figure is None:
         return None
-    breakdown = {_V1_BREAKDOWN.get(k, k): v for k, v in figure.get("breakdown", {}).items() if k != "ticks"}
+    breakdown: dict[str, float] = {}
+    for key, value in figure.get("breakdown", {}).items():
+        if key not in drop:
+            name = names.get(key, key)
+            breakdown[name] = breakdown.get(name, 0.0) + value
     return dict(figure, breakdown=breakdown)
 
 
@@ -160,14 +233,52 @@ def _from_v1(data: dict) -> dict:
     latency = data.get("latency") or {}
     ticks = latency.get("breakdown", {}).get("ticks", 0)
     presets = extra.pop("presets", {})
-    out = dict(data, schema=SCHEMA, layers=layers, extra=extra,
+
+    def figure(f):
+        return _figure_renamed(f, _V1_BREAKDOWN, drop=("ticks",))
+
+    out = dict(data, schema=SCHEMA_V2, layers=layers, extra=extra,
                run_timesteps=int(extra.pop("run_timesteps", ticks) or 0),
                metrics=extra.pop("metrics", {}),
-               energy=_figure_v1(data.get("energy")), latency=_figure_v1(data.get("latency")),
-               energy_compute_only=_figure_v1(extra.pop("energy_compute_only", None)),
-               costs_by_preset={name: {k: _figure_v1(v) for k, v in costs.items()} for name, costs in presets.items()})
+               energy=figure(data.get("energy")), latency=figure(data.get("latency")),
+               energy_compute_only=figure(extra.pop("energy_compute_only", None)),
+               costs_by_preset={name: {k: figure(v) for k, v in costs.items()} for name, costs in presets.items()})
     extra.pop("input_timesteps", None)
     extra.pop("scores", None)
+    return out
+
+
+def _from_v2(data: dict) -> dict:
+    """A version 2 record in version 3 names. Version 2 `acs` were the effective ACs (Loihi left
+    them 0 beside its synaptic operations); its `macs` were the dense MACs of layers with non-binary
+    input, kept as their effective MACs too (an upper bound: version 2 did not count zeros apart)."""
+    timesteps = int(data.get("timesteps") or 0)
+    dense_of = {name: d.get("dense_macs") for name, d in (data.get("extra") or {}).get("layer_bytes", {}).items()}
+    layers = []
+    for layer in data["layers"]:
+        layer = dict(layer)
+        macs, acs = float(layer.pop("macs", 0.0)), float(layer.pop("acs", 0.0))
+        acs = max(acs, float(layer.get("synaptic_operations", 0.0)))
+        dense = dense_of.get(layer["name"])
+        layer.update(effective_macs=macs, effective_acs=acs, synaptic_operations=macs + acs,
+                     dense_synaptic_operations=float(dense if dense is not None else
+                                                     macs or layer.get("synapses", 0) * timesteps))
+        layers.append(layer)
+
+    def figure(f):
+        return _figure_renamed(f, _V2_BREAKDOWN)
+
+    out = dict(data, schema=SCHEMA, layers=layers,
+               energy=figure(data.get("energy")), latency=data.get("latency"),
+               energy_compute_only=figure(data.get("energy_compute_only")),
+               costs_by_preset={name: {k: figure(v) if k == "energy" else v for k, v in costs.items()}
+                                for name, costs in (data.get("costs_by_preset") or {}).items()})
+    spiking = any(layer.get("spikes_out") for layer in layers)
+    if spiking and out.get("activation_sparsity") is None:
+        out["activation_sparsity"] = activation_sparsity([LayerCounts(**layer) for layer in layers], timesteps)
+    resources = out.get("resources") or {}
+    if out.get("footprint") is None and "weight_bytes" in resources:
+        out["footprint"] = resources["weight_bytes"]
     return out
 
 

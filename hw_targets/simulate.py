@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hw_targets import readout
-from hw_targets.counters import CounterRecord, merge_records
+from hw_targets.counters import CounterRecord, activation_sparsity, merge_records, spike_input_counts
 from hw_targets.deployment import Deployment
 from hw_targets.errors import TargetError
 from hw_targets.registry import open_export
@@ -152,8 +152,12 @@ def _record(target: Target, deployment: Deployment, meter: Meter, chosen: Preset
     layers = meter.layers()
     for layer, energy in zip(layers, main.layer_energy_j):
         layer.energy_j = float(energy)
+        spike_input_counts(layer, int(timesteps))
+    resources = meter.resources()
     return CounterRecord(
         target=target.name, model=deployment.model_name or Path(source).stem, samples=meter.samples,
         timesteps=int(timesteps), run_timesteps=int(meter.run_timesteps), layers=layers, energy=main.energy,
-        latency=main.latency, preset=chosen.name, resources=meter.resources(), extra=meter.details(),
+        latency=main.latency, preset=chosen.name, resources=resources, extra=meter.details(),
+        activation_sparsity=activation_sparsity(layers, int(timesteps)),
+        connection_sparsity=resources.get("connection_sparsity"), footprint=resources.get("footprint_bytes"),
         costs_by_preset={name: {"energy": c.energy, "latency": c.latency} for name, c in costs.items()})

@@ -58,7 +58,7 @@ def test_cnn_baseline_writes_one_counter_record_per_runtime(tmp_path, capsys):
         assert record.latency.unit == "s" and "threads used" in record.latency.source
         assert record.energy.kind == "modelled" and record.energy_compute_only.kind == "modelled"
         assert record.energy.value > record.energy_compute_only.value > 0
-        assert record.totals()["macs"] > 0 and record.totals()["acs"] == 0
+        assert record.totals()["effective_macs"] > 0 and record.totals()["effective_acs"] == 0
         assert {t["batch"] for t in record.extra["timing"]} == {1, 3}
         assert record.extra["min_runs_met"] is False                 # 3 runs are flagged
     assert records[0].extra["onnx"]["agrees"] and (tmp_path / "cnn.onnx").is_file()
@@ -72,7 +72,7 @@ def test_snn_baseline_counts_spike_driven_operations_on_data(tmp_path, tiny_data
     records, _ = _records(out)
     record = records[0]
     assert record.timesteps == 2 and record.samples >= 1
-    assert record.totals()["acs"] > 0 and record.totals()["spikes_out"] > 0
+    assert record.totals()["effective_acs"] > 0 and record.totals()["spikes_out"] > 0
     assert str(tiny_data) in record.extra["spike_source"]
     assert record.extra["spike_rates"] and record.extra["onnx"]["agrees"]
 

@@ -43,7 +43,7 @@ def test_spike_driven_accumulates_cost_an_add_each():
     ops = count_operations(net, x, spiking=True, timesteps=1)
     costs = HorowitzCosts(lif_update_pj=5.5)
     estimate = model_energy(ops, costs)
-    assert ops.total("acs") == 12 and ops.total("macs") == 0
+    assert ops.total("effective_acs") == 12 and ops.total("effective_macs") == 0
     assert ops.total("membrane_updates_active") == 4
     assert estimate.compute_only.value == pytest.approx((12 * 0.9 + 4 * 5.5) * 1e-12)
-    assert estimate.compute_only.breakdown["acs"] == pytest.approx(12 * 0.9e-12)
+    assert estimate.compute_only.breakdown["synaptic_operations"] == pytest.approx(12 * 0.9e-12)

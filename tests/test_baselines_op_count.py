@@ -24,10 +24,32 @@ HAND_MACS = {"0": 4608, "2": 4608, "4": 3456, "7": 72}
 
 def test_dense_macs_match_hand_counts():
     ops = count_operations(small_conv_net(), torch.rand(3, 2, 8, 8), spiking=False, timesteps=1)
-    macs = {layer.counts.name: layer.counts.macs for layer in ops.layers if layer.counts.macs}
-    assert macs == HAND_MACS
-    assert ops.total("macs") == sum(HAND_MACS.values()) == ops.dense_macs
-    assert ops.total("acs") == 0
+    dense = {layer.counts.name: layer.counts.dense_synaptic_operations for layer in ops.layers
+             if layer.counts.dense_synaptic_operations}
+    assert dense == HAND_MACS
+    assert ops.total("dense_synaptic_operations") == sum(HAND_MACS.values()) == ops.dense_macs
+    assert ops.total("effective_acs") == 0
+
+
+def test_effective_macs_skip_zero_inputs():
+    """NeuroBench's effective MACs: a zero input (here half the image, and ReLU's zeros) costs nothing."""
+    net = nn.Sequential(nn.Linear(4, 3, bias=False)).eval()
+    ops = count_operations(net, torch.tensor([[0.0, 2.0, 0.0, 0.5]]), spiking=False, timesteps=1)
+    layer = ops.layers[0].counts
+    assert layer.effective_macs == layer.synaptic_operations == 2 * 3
+    assert layer.dense_synaptic_operations == 4 * 3 and layer.effective_acs == 0
+    full = count_operations(small_conv_net(), torch.rand(3, 2, 8, 8) + 0.1, spiking=False, timesteps=1)
+    first = full.layers[0].counts
+    assert first.effective_macs < first.dense_synaptic_operations          # padded borders reach fewer
+    assert 0 < full.activation_sparsity < 1                                 # ReLU zeroes some outputs
+
+
+def test_connection_sparsity_counts_zero_weights():
+    net = nn.Sequential(nn.Linear(4, 2, bias=False)).eval()
+    with torch.no_grad():
+        net[0].weight.copy_(torch.tensor([[0.0, 1.0, 0.0, 0.0], [2.0, 0.0, 0.0, 3.0]]))
+    ops = count_operations(net, torch.ones(1, 4), spiking=False, timesteps=1)
+    assert ops.connection_sparsity == 5 / 8
 
 
 def test_parameters_and_weight_bytes_are_counted_once():
@@ -62,9 +84,10 @@ def test_spiking_model_counts_acs_for_binary_input_and_macs_otherwise():
     spikes[1, 0, 3, 3] = 1.0          # sample 1: one interior spike (9 x 5)
     ops = count_operations(net, spikes, spiking=True, timesteps=1)
     conv, linear = ops.layers[0], ops.layers[1]
-    assert conv.spike_driven and conv.counts.acs == conv.counts.synaptic_operations == (20 + 45) / 2
-    assert conv.counts.macs == 0 and conv.dense_macs == 5 * 64 * 9
-    assert not linear.spike_driven and linear.counts.macs == 2 * 320     # conv output is not binary
+    assert conv.spike_driven and conv.counts.effective_acs == conv.counts.synaptic_operations == (20 + 45) / 2
+    assert conv.counts.effective_macs == 0 and conv.dense_macs == conv.counts.dense_synaptic_operations == 5 * 64 * 9
+    assert not linear.spike_driven and linear.priced_macs == 2 * 320     # conv output is not binary
+    assert linear.counts.effective_macs == linear.counts.synaptic_operations <= 2 * 320
 
 
 def _tiny(name: str) -> tuple[nn.Module, int]:
@@ -100,8 +123,8 @@ def test_counts_agree_with_spikingjelly_op_counters(name, binary):
     macs, synops = MACCounter(extra_ignore_modules=[nn.BatchNorm2d]), SynOpCounter()
     with torch.no_grad(), DispatchCounterMode([macs, synops]):
         model(x)
-    assert ops.total("macs") * 3 == pytest.approx(macs.get_total(), rel=1e-9)
-    assert ops.total("acs") * 3 == pytest.approx(synops.get_total(), rel=1e-9)
+    assert sum(layer.priced_macs for layer in ops.layers) * 3 == pytest.approx(macs.get_total(), rel=1e-9)
+    assert ops.total("effective_acs") * 3 == pytest.approx(synops.get_total(), rel=1e-9)
     if spiking:
-        assert ops.total("acs") > 0 and ops.total("spikes_out") > 0
+        assert ops.total("effective_acs") > 0 and ops.total("spikes_out") > 0
         assert set(ops.spike_rates) and all(0 <= r <= 1 for r in ops.spike_rates.values())

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hw_targets import nir_io
-from hw_targets.counters import CounterRecord, Figure, LayerCounts, merge_records
+from hw_targets.counters import ENERGY_PARTS, CounterRecord, Figure, LayerCounts, merge_records
 from hw_targets.errors import TargetError
 from hw_targets.loihi import synthetic
 from hw_targets.simulate import simulate, split_samples
@@ -96,19 +96,20 @@ def test_local_workers_give_the_same_bytes(exports, tmp_path):
 def _record(samples: int, spikes_out: float, saturations: int, scores: list[float]) -> CounterRecord:
     return CounterRecord(target="truenorth", model="m", samples=samples, timesteps=4,
                          layers=[LayerCounts(name="fc", neurons=10, synapses=20, spikes_out=spikes_out, cores=1)],
-                         energy=Figure(1e-9, "J", "modelled", "preset x", {"static_j": 5e-10}),
+                         energy=Figure(1e-9, "J", "modelled", "preset x", {"static": 5e-10}),
                          latency=Figure(7e-3, "s", "modelled", "7 ticks"), preset="x", resources={"cores": 1.0},
                          extra={"potential_saturations": saturations, "scores": scores, "notes": "n"})
 
 
 def test_merge_rules_sum_totals_weight_means_keep_constants_concatenate_samples():
     a, b = _record(3, 2.0, 5, [0.1, 0.2, 0.3]), _record(1, 6.0, 1, [0.4])
-    b.energy = replace(b.energy, value=5e-9, breakdown={"static_j": 5e-10})
+    b.energy = replace(b.energy, value=5e-9, breakdown={"static": 5e-10})
     merged = merge_records([a, b])
     assert merged.samples == 4
     assert merged.layers[0].spikes_out == 3.0                  # (3 x 2 + 1 x 6) / 4
     assert merged.energy.value == pytest.approx(2e-9)
-    assert merged.energy.breakdown == {"static_j": 5e-10}       # equal in both: kept exactly
+    assert merged.energy.breakdown["static"] == 5e-10          # equal in both: kept exactly
+    assert set(merged.energy.breakdown) == set(ENERGY_PARTS)     # every record has every key
     assert merged.latency == a.latency and merged.layers[0].neurons == 10
     assert merged.extra == {"potential_saturations": 6, "scores": [0.1, 0.2, 0.3, 0.4], "notes": "n"}
 

@@ -36,7 +36,7 @@ def _record(target, model, energy_j, latency_s, kind, preset="", layers=2):
     return CounterRecord(
         target=target, model=model, samples=10, timesteps=4, preset=preset,
         layers=[LayerCounts(name=f"l{i}", neurons=100, neurons_hardware=100, synaptic_operations=1000.0 * (i + 1),
-                            macs=0.0, spikes_out=40.0 * (i + 1), energy_j=energy_j / layers) for i in range(layers)],
+                            spikes_out=40.0 * (i + 1), energy_j=energy_j / layers) for i in range(layers)],
         energy=Figure(energy_j, "J", "modelled", "Davies et al. 2018, Table 2"),
         energy_compute_only=Figure(energy_j / 2, "J", "modelled", "Horowitz 2014"),
         latency=Figure(latency_s, "s", kind, "test machine"),

@@ -179,9 +179,13 @@ class LoihiMeter(Meter):
 
     def resources(self) -> dict[str, float]:
         neurons = float(sum(layer.n_out for layer in self.net.layers))
+        weights = [layer.weight for layer in self.net.layers]
         return {"cores": float(self.mapping.total_cores), "chips": float(self.mapping.chips),
                 "synapses": float(sum(lm.synapses for lm in self.mapping.layers)),
-                "neurons": neurons, "neurons_hardware": neurons}
+                "neurons": neurons, "neurons_hardware": neurons,
+                # NeuroBench footprint on this chip: the synaptic memory the mapping fills
+                "footprint_bytes": float(sum(int(lm.memory_bits.sum()) for lm in self.mapping.layers)) / 8,
+                "connection_sparsity": sum(int((w == 0).sum()) for w in weights) / max(1, sum(w.size for w in weights))}
 
     def details(self) -> dict:
         inv = 1.0 / max(self.samples, 1)

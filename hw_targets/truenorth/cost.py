@@ -53,7 +53,7 @@ class TrueNorthMeter(Meter):
         return [LayerCounts(
             name=name, neurons=int(stats[name]["neurons_logical"]),
             neurons_hardware=int(stats[name]["neurons_hardware"]),
-            synapses=int(stats[name]["synapses"]), synaptic_operations=float(syn[li]), acs=float(syn[li]),
+            synapses=int(stats[name]["synapses"]), synaptic_operations=float(syn[li]),
             spikes_out=float(spikes[li]), membrane_updates_active=float(active[li]),
             membrane_updates_inactive=float(updates[li] - active[li]), hops=float(hops[li]),
             cores=int(stats[name]["cores"])) for li, name in enumerate(self.net.layer_names)]
@@ -79,7 +79,12 @@ class TrueNorthMeter(Meter):
         return {"cores": float(self.net.n_cores), "chips": float(self.net.chips),
                 "neurons": float(summary["neurons_logical"]), "neurons_hardware": float(summary["neurons_hardware"]),
                 "neuron_copies": float(summary["neuron_copies"]), "synapses": float(summary["synapses"]),
-                "crossbar_use": float(summary["crossbar_use"]), "axons_used": float(summary["axons_used"])}
+                "crossbar_use": float(summary["crossbar_use"]), "axons_used": float(summary["axons_used"]),
+                # NeuroBench footprint on this chip: the used cores' binary crossbars
+                "footprint_bytes": float(self.net.n_cores * self.net.chip.axons_per_core
+                                         * self.net.chip.neurons_per_core / 8),
+                # ... and the share of their crossbar points that hold no synapse
+                "connection_sparsity": 1.0 - float(summary["crossbar_use"])}
 
     def details(self) -> dict:
         return {"host_packets_per_inference": self.totals.host_packets / max(1, self.samples),

@@ -1,7 +1,8 @@
 """Modelled energy per inference from per-operation figures (Horowitz, ISSCC 2014, 45 nm, 0.9 V).
 
 Two figures, both `kind="modelled"`:
-- compute only: MACs x E_MAC + ACs x E_AC + LIF membrane updates x E_LIF;
+- compute only: MACs x E_MAC (the dense MACs a float runtime executes, for layers not driven by
+  spikes) + effective ACs x E_AC + LIF membrane updates x E_LIF;
 - with memory: compute plus every byte the runtime moves (op_count's traffic rules), priced per
   64-bit access at the smallest memory level of Horowitz's table that holds the tensor
   (8 KB / 32 KB / 1 MB SRAM, else DRAM). Tensor sizes are those of one inference at batch 1.
@@ -18,7 +19,7 @@ from dataclasses import asdict, dataclass
 from hw_targets.counters import Figure
 from toolchain.baselines.op_count import ModelOps
 
-HOROWITZ = "Horowitz, ISSCC 2014, 45 nm 0.9 V (../shared/reference/hardware.md)"
+HOROWITZ = "Horowitz, ISSCC 2014, 45 nm 0.9 V (per-operation energy of a 45 nm ASIC, not of this CPU)"
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class HorowitzCosts:
 
 def _layer_energy_pj(layer, costs: HorowitzCosts) -> tuple[dict[str, float], dict[str, float]]:
     counts = layer.counts
-    compute = {"macs": counts.macs * costs.mac_pj, "acs": counts.acs * costs.ac_pj,
+    compute = {"synaptic_operations": layer.priced_macs * costs.mac_pj + counts.effective_acs * costs.ac_pj,
                "membrane_updates": (counts.membrane_updates_active + counts.membrane_updates_inactive)
                * costs.lif_update_pj}
     # The state is read and written once per step; its per-step size picks the level.
@@ -77,7 +78,7 @@ class EnergyEstimate:
 def model_energy(ops: ModelOps, costs: HorowitzCosts | None = None) -> EnergyEstimate:
     """Modelled energy per inference (joules) of the counted model."""
     costs = costs or HorowitzCosts()
-    totals = {"macs": 0.0, "acs": 0.0, "membrane_updates": 0.0, "weights": 0.0, "activations": 0.0}
+    totals = {"synaptic_operations": 0.0, "membrane_updates": 0.0, "weights": 0.0, "activations": 0.0}
     layer_joules: dict[str, float] = {}
     for layer in ops.layers:
         compute, memory = _layer_energy_pj(layer, costs)
@@ -85,11 +86,11 @@ def model_energy(ops: ModelOps, costs: HorowitzCosts | None = None) -> EnergyEst
             totals[key] += value
         layer_joules[layer.counts.name] = (sum(compute.values()) + sum(memory.values())) * 1e-12
     joules = {key: value * 1e-12 for key, value in totals.items()}        # breakdown keys: hw_targets.counters
-    compute_j = joules["macs"] + joules["acs"] + joules["membrane_updates"]
+    compute_j = joules["synaptic_operations"] + joules["membrane_updates"]
     compute_only = Figure(value=compute_j, unit="J", kind="modelled",
                           source=f"{costs.source}; compute only (MAC {costs.mac_pj} pJ, AC {costs.ac_pj} pJ, "
                                  f"LIF update {costs.lif_update_pj} pJ)",
-                          breakdown={k: joules[k] for k in ("macs", "acs", "membrane_updates")})
+                          breakdown={k: joules[k] for k in ("synaptic_operations", "membrane_updates")})
     with_memory = Figure(value=compute_j + joules["weights"] + joules["activations"], unit="J",
                          kind="modelled",
                          source=f"{costs.source}; compute + memory traffic (64-bit access: SRAM 8 KB "

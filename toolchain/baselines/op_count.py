@@ -1,23 +1,24 @@
 """Operations, parameters and bytes moved per inference, counted from one real forward pass.
 
-Counting rules (per inference = per sample, averaged over the samples given):
-- Conv2d / Linear with a non-binary input: dense MACs = output elements x (C_in / groups x kh x kw)
-  (Linear: x in_features). The CNNs' layers are always counted this way.
+Counting rules (per inference = per sample, averaged over the samples given), in NeuroBench's
+terms (Yik et al., Nat. Commun. 2025; hw_targets.counters):
+- Conv2d / Linear with a non-binary input: effective MACs = nonzero input elements x the outputs
+  each reaches (zeros, e.g. after a ReLU, are skipped); the energy model prices what a dense runtime
+  executes instead (`dense_macs`). The CNNs' layers are always counted this way.
 - Conv2d / Linear of a spiking model whose input is binary (spikes, or binary-encoded events):
-  accumulates (ACs) = synaptic operations = sum over input spikes of the number of output neurons
-  each spike reaches (its real fan-out, so border pixels of a padded convolution reach fewer).
-  This is SpikingJelly's SynOpCounter rule; `tests/test_baselines_op_count.py` cross-checks it.
+  effective ACs = sum over input spikes of the number of output neurons each spike reaches (its real
+  fan-out, so border pixels of a padded convolution reach fewer). This is SpikingJelly's
+  SynOpCounter rule; `tests/test_baselines_op_count.py` cross-checks it.
+- Dense synaptic operations (every layer): output elements x inputs per output, zeros included.
 - BatchNorm is counted as folded into the preceding convolution (as onnxruntime fuses it and as the
   NIR export folds it): no MACs, but its parameters are read.
 - LIF nodes: one membrane update per neuron per timestep (a CPU/GPU updates every neuron, spiking
   or not); spikes out measured.
+- Activation sparsity: the share of zero outputs of the activation and neuron layers (ReLU, LIF).
 - Pooling and ReLU: no MACs or ACs (comparisons/averages are not in the Horowitz table we use).
 - Bytes: every parameter and float buffer read once per inference (batch 1); every executed
   module reads its input and writes its output once, as torch eager runs them unfused; a LIF node
   also reads and writes its membrane potential. Flatten and Dropout (eval) move nothing.
-
-Independently of the rules above, `dense_macs` holds what a dense float runtime (onnxruntime,
-torch) actually executes: every weighted layer's MACs, spikes or not.
 """
 
 from __future__ import annotations
@@ -58,6 +59,13 @@ class LayerOps:
     state_bytes: float = 0.0        # ... of the state it read and wrote back (LIF membrane)
     dense_macs: float = 0.0         # what a dense float runtime executes for this layer
     spike_driven: bool = False      # counted as ACs from binary input
+    outputs: float = 0.0            # activation / neuron layers: output elements, all steps
+    outputs_nonzero: float = 0.0    # ... of which nonzero (spikes, positive ReLU outputs)
+
+    @property
+    def priced_macs(self) -> float:
+        """The MACs the energy model prices: a dense runtime's, for layers not driven by spikes."""
+        return 0.0 if self.spike_driven else self.dense_macs
 
     @property
     def activation_bytes(self) -> float:
@@ -74,6 +82,8 @@ class ModelOps:
     parameters: int
     input_shape: tuple[int, ...]            # one sample, e.g. (T, C, H, W)
     spike_rates: dict[str, float] = field(default_factory=dict)   # LIF layer -> spikes / neuron / step
+    zero_weights: int = 0                   # of the weighted layers' weights
+    weights: int = 0
 
     def total(self, key: str) -> float:
         return float(sum(getattr(layer.counts, key) for layer in self.layers))
@@ -89,6 +99,17 @@ class ModelOps:
     @property
     def activation_bytes(self) -> float:
         return float(sum(layer.activation_bytes for layer in self.layers))
+
+    @property
+    def activation_sparsity(self) -> float | None:
+        """Share of zero outputs over the activation and neuron layers (NeuroBench), None without any."""
+        outputs = sum(layer.outputs for layer in self.layers)
+        return 1.0 - sum(layer.outputs_nonzero for layer in self.layers) / outputs if outputs else None
+
+    @property
+    def connection_sparsity(self) -> float:
+        """Share of zero weights of the weighted layers (NeuroBench)."""
+        return self.zero_weights / self.weights if self.weights else 0.0
 
     def resources(self) -> dict[str, float]:
         """Footprint and traffic, for CounterRecord.resources."""
@@ -138,14 +159,16 @@ def _weighted_layer(name: str, module: nn.Module, x: torch.Tensor, out: torch.Te
     else:
         per_output = module.in_features
     dense = float(out.numel()) * per_output
-    counts = LayerCounts(name=name, synapses=int(module.weight.numel()))
+    counts = LayerCounts(name=name, synapses=int(module.weight.numel()), dense_synaptic_operations=dense)
     spike_driven = spiking_model and is_binary(x)
+    nonzero = (x != 0).to(torch.float32)
+    ops = conv_synaptic_ops(nonzero, module) if isinstance(module, nn.Conv2d) else \
+        float(nonzero.sum(dtype=torch.float64)) * module.out_features
     if spike_driven:
-        ops = conv_synaptic_ops(x, module) if isinstance(module, nn.Conv2d) else \
-            float(torch.count_nonzero(x)) * module.out_features
-        counts.synaptic_operations = counts.acs = ops
+        counts.effective_acs = ops
     else:
-        counts.macs = dense
+        counts.effective_macs = ops
+    counts.synaptic_operations = ops
     return LayerOps(counts=counts, module_type=type(module).__name__, dense_macs=dense,
                     spike_driven=spike_driven)
 
@@ -185,6 +208,7 @@ class _Recorder:
                 entry = LayerOps(counts=LayerCounts(name=name), module_type=type(module).__name__)
                 if isinstance(module, _ACTIVATIONS):
                     entry.counts.neurons = entry.counts.neurons_hardware = int(out[0].numel())
+                    entry.outputs, entry.outputs_nonzero = float(out.numel()), float(torch.count_nonzero(out))
             entry.weight_bytes = float(_weight_bytes(module))
             entry.input_bytes = float(_bytes(x))
             entry.output_bytes = float(_bytes(out))
@@ -198,7 +222,8 @@ class _Recorder:
         neurons = int(out[(0,) * len(steps_and_batch)].numel())
         counts = LayerCounts(name=name, neurons=neurons, neurons_hardware=neurons,
                              spikes_out=float(out.sum(dtype=torch.float64)), membrane_updates_active=float(out.numel()))
-        entry = LayerOps(counts=counts, module_type=type(module).__name__)
+        entry = LayerOps(counts=counts, module_type=type(module).__name__, outputs=float(out.numel()),
+                         outputs_nonzero=float(torch.count_nonzero(out)))
         entry.state_bytes = float(out.numel() * 4)     # float32 membrane potential per neuron and step
         return entry
 
@@ -207,7 +232,9 @@ class _Recorder:
             handle.remove()
 
 
-_SCALED = ("synaptic_operations", "macs", "acs", "spikes_out", "membrane_updates_active", "membrane_updates_inactive")
+_SCALED = ("synaptic_operations", "effective_macs", "effective_acs", "dense_synaptic_operations", "spikes_out",
+           "membrane_updates_active", "membrane_updates_inactive")
+_LAYER_SCALED = ("dense_macs", "input_bytes", "output_bytes", "state_bytes", "outputs", "outputs_nonzero")
 
 
 def _merge(batches: list[list[LayerOps]], samples: int) -> list[LayerOps]:
@@ -217,18 +244,14 @@ def _merge(batches: list[list[LayerOps]], samples: int) -> list[LayerOps]:
         for mine, theirs in zip(merged, other, strict=True):
             for key in _SCALED:
                 setattr(mine.counts, key, getattr(mine.counts, key) + getattr(theirs.counts, key))
-            mine.dense_macs += theirs.dense_macs
-            mine.input_bytes += theirs.input_bytes
-            mine.output_bytes += theirs.output_bytes
-            mine.state_bytes += theirs.state_bytes
+            for key in _LAYER_SCALED:
+                setattr(mine, key, getattr(mine, key) + getattr(theirs, key))
             mine.spike_driven = mine.spike_driven or theirs.spike_driven
     for layer in merged:
         for key in _SCALED:
             setattr(layer.counts, key, getattr(layer.counts, key) / samples)
-        layer.dense_macs /= samples
-        layer.input_bytes /= samples
-        layer.output_bytes /= samples
-        layer.state_bytes /= samples
+        for key in _LAYER_SCALED:
+            setattr(layer, key, getattr(layer, key) / samples)
     return merged
 
 
@@ -255,7 +278,10 @@ def count_operations(model: nn.Module, inputs: torch.Tensor | np.ndarray, spikin
     samples = int(inputs.shape[0])
     layers = _merge(batches, samples)
     parameters = sum(p.numel() for p in model.parameters())
+    weights = [m.weight for m in model.modules() if isinstance(m, (nn.Conv2d, nn.Linear))]
     rates = {layer.counts.name: layer.counts.spikes_out / layer.counts.membrane_updates_active
              for layer in layers if layer.counts.membrane_updates_active}
     return ModelOps(layers=layers, samples=samples, timesteps=int(timesteps), parameters=int(parameters),
-                    input_shape=tuple(int(s) for s in inputs.shape[1:]), spike_rates=rates)
+                    input_shape=tuple(int(s) for s in inputs.shape[1:]), spike_rates=rates,
+                    zero_weights=int(sum(int((w == 0).sum()) for w in weights)),
+                    weights=int(sum(w.numel() for w in weights)))

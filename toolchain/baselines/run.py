@@ -86,14 +86,14 @@ def _record(target: str, model_name: str, ops: ModelOps, energy: EnergyEstimate,
     return CounterRecord(
         target=target, model=model_name, samples=ops.samples, timesteps=ops.timesteps, layers=layers,
         energy=energy.with_memory, energy_compute_only=energy.compute_only, latency=_latency(timings),
-        preset=PRESET, resources=ops.resources(),
+        preset=PRESET, resources=ops.resources(), activation_sparsity=ops.activation_sparsity,
+        connection_sparsity=ops.connection_sparsity, footprint=ops.weight_bytes,
         extra={**extra, "timing": [t.to_dict() for t in timings],
                "energy_costs_pj": energy.costs,
                "spike_rates": dict(ops.spike_rates),
                "spike_driven_layers": [l.counts.name for l in ops.layers if l.spike_driven],
                "layer_bytes": {l.counts.name: {"weight_bytes": l.weight_bytes,
-                                               "activation_bytes": l.activation_bytes,
-                                               "dense_macs": l.dense_macs} for l in ops.layers},
+                                               "activation_bytes": l.activation_bytes} for l in ops.layers},
                "min_runs_met": all(not t.below_min_runs for t in timings),
                "versions": _versions()})
 

@@ -49,11 +49,13 @@ def _table(records) -> str:
         compute = record.energy_compute_only.value
         for timing in record.extra["timing"]:
             rows.append([record.target, record.model, timing["batch"], timing["median_s"] * 1e3,
-                         timing["p90_s"] * 1e3, timing["throughput_per_s"], totals["macs"] / 1e6,
-                         totals["acs"] / 1e6, record.resources["parameters"], compute * 1e6,
+                         timing["p90_s"] * 1e3, timing["throughput_per_s"], totals["effective_macs"] / 1e6,
+                         totals["effective_acs"] / 1e6, totals["dense_synaptic_operations"] / 1e6,
+                         record.resources["parameters"], compute * 1e6,
                          record.energy.value * 1e6])
     headers = ["target", "model", "batch", "median ms\n(measured)", "p90 ms\n(measured)", "samples/s",
-               "MMACs", "M ACs\n(spike-driven)", "params", "µJ compute\n(modelled)", "µJ +memory\n(modelled)"]
+               "M effective\nMACs", "M effective\nACs (spikes)", "M dense\nsynaptic ops", "params",
+               "µJ compute\n(modelled)", "µJ +memory\n(modelled)"]
     return tabulate(rows, headers=headers, floatfmt=".4g", intfmt=",")
 
 

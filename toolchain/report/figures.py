@@ -73,7 +73,7 @@ def operations_figure(run: RunData, out: Path) -> str | None:
     if not recs:
         return None
     labels = [f"{r.model}\n{r.target}" for r in recs]
-    keys = [("MACs", "macs"), ("ACs", "acs"), ("synaptic ops", "synaptic_operations")]
+    keys = [("MACs", "effective_macs"), ("ACs", "effective_acs"), ("synaptic ops", "synaptic_operations")]
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(recs) + 2), 4))
     x = np.arange(len(recs))
     width = 0.8 / len(keys)

@@ -99,7 +99,7 @@ def operations_table(run: RunData) -> Table:
                        "float SNN). Per inference = per sample, averaged over the samples run.")
     for r in _records(run):
         rec, tot = r.record, r.record.totals()
-        _add(table, [rec.target, rec.model, rec.timesteps, tot["synaptic_operations"], tot["macs"], tot["acs"],
+        _add(table, [rec.target, rec.model, rec.timesteps, tot["synaptic_operations"], tot["effective_macs"], tot["effective_acs"],
                      tot["spikes_out"], tot["membrane_updates_active"] + tot["membrane_updates_inactive"],
                      tot["hops"], rec.resources.get("cores"), r.source])
     return table
@@ -136,10 +136,10 @@ def layer_table(run: RunData) -> Table:
     for r in [*run.simulated, *run.baselines_per_model()]:
         rec = r.record
         for layer in rec.layers:
-            if not (layer.neurons or layer.synaptic_operations or layer.macs or layer.acs or layer.spikes_out):
+            if not (layer.neurons or layer.synaptic_operations or layer.effective_macs or layer.effective_acs or layer.spikes_out):
                 continue
             _add(table, [rec.target, rec.preset or "-", rec.model, layer.name, layer.neurons, layer.neurons_hardware,
-                         layer.synaptic_operations, layer.macs, layer.spikes_out, layer.spike_rate(rec.timesteps),
+                         layer.synaptic_operations, layer.effective_macs, layer.spikes_out, layer.spike_rate(rec.timesteps),
                          layer.cores, layer.energy_j * 1e6, r.source])
     return table
 
