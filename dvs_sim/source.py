@@ -19,7 +19,20 @@ from dvs_sim.errors import DataError
 from dvs_sim.events import binned_event_frames
 
 SPLITS: tuple[str, ...] = ("train", "test_in", "test_out")
+# A name for several splits read together, in this order (metrics.json's "test").
+JOINT_SPLITS: dict[str, tuple[str, ...]] = {"test": ("test_in", "test_out")}
 MODALITIES: tuple[str, ...] = ("dvs", "rgb")
+
+
+def expand_splits(names: list[str] | tuple[str, ...]) -> list[str]:
+    """The stored splits behind split names (a joint name gives its parts), each once, in order."""
+    out: list[str] = []
+    for name in names:
+        for part in JOINT_SPLITS.get(name, (name,)):
+            check_split(part)
+            if part not in out:
+                out.append(part)
+    return out
 
 
 def check_split(split: str) -> None:

@@ -49,7 +49,7 @@ def _records(path):
 def test_cnn_baseline_writes_one_counter_record_per_runtime(tmp_path, capsys):
     ckpt = _checkpoint(tmp_path / "cnn.pt", "cnn-dvs", "unused-for-a-cnn.h5")
     out = tmp_path / "cnn.json"
-    assert main(["baseline", str(ckpt), *FAST, "--out", str(out), "--onnx", str(tmp_path / "cnn.onnx")]) == 0
+    assert main(["baseline", str(ckpt), *FAST, "--json", str(out), "--onnx", str(tmp_path / "cnn.onnx")]) == 0
     records, payload = _records(out)
     assert [r.target for r in records] == ["cpu-onnxruntime", "cpu-torch"]
     for record, raw in zip(records, payload):
@@ -68,7 +68,7 @@ def test_cnn_baseline_writes_one_counter_record_per_runtime(tmp_path, capsys):
 def test_snn_baseline_counts_spike_driven_operations_on_data(tmp_path, tiny_data):
     ckpt = _checkpoint(tmp_path / "snn.pt", "snn", str(tiny_data))
     out = tmp_path / "snn.json"
-    assert main(["baseline", str(ckpt), *FAST, "--split", "train", "--out", str(out)]) == 0
+    assert main(["baseline", str(ckpt), *FAST, "--splits", "train", "--json", str(out)]) == 0
     records, _ = _records(out)
     record = records[0]
     assert record.timesteps == 2 and record.samples >= 1
@@ -81,7 +81,7 @@ def test_cuda_without_a_gpu_is_a_one_line_error(tmp_path, capsys):
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
     ckpt = _checkpoint(tmp_path / "cnn.pt", "cnn-dvs", "x.h5")
-    assert main(["baseline", str(ckpt), "--device", "cuda", "--out", str(tmp_path / "o.json")]) == 1
+    assert main(["baseline", str(ckpt), "--device", "cuda", "--json", str(tmp_path / "o.json")]) == 1
     err = capsys.readouterr().err.strip()
     assert "no CUDA GPU" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o.json").exists()
@@ -90,7 +90,7 @@ def test_cuda_without_a_gpu_is_a_one_line_error(tmp_path, capsys):
 def test_a_file_that_is_not_a_checkpoint_is_a_one_line_error(tmp_path, capsys):
     bogus = tmp_path / "weights.pt"
     torch.save({"state_dict": {}}, bogus)
-    assert main(["baseline", str(bogus), "--out", str(tmp_path / "o.json")]) == 1
+    assert main(["baseline", str(bogus), "--json", str(tmp_path / "o.json")]) == 1
     err = capsys.readouterr().err.strip()
     assert "is not a snn-deploy checkpoint" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o.json").exists()
@@ -98,7 +98,7 @@ def test_a_file_that_is_not_a_checkpoint_is_a_one_line_error(tmp_path, capsys):
 
 def test_snn_without_readable_data_is_a_one_line_error(tmp_path, capsys):
     ckpt = _checkpoint(tmp_path / "snn.pt", "snn", str(tmp_path / "gone.h5"))
-    assert main(["baseline", str(ckpt), "--out", str(tmp_path / "o.json")]) == 1
+    assert main(["baseline", str(ckpt), "--json", str(tmp_path / "o.json")]) == 1
     err = capsys.readouterr().err.strip()
     assert "--data" in err and "gone.h5" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o.json").exists()
@@ -106,5 +106,5 @@ def test_snn_without_readable_data_is_a_one_line_error(tmp_path, capsys):
 
 def test_bad_batch_size_is_refused(tmp_path, capsys):
     ckpt = _checkpoint(tmp_path / "cnn.pt", "cnn-dvs", "x.h5")
-    assert main(["baseline", str(ckpt), "--batch", "0", "--out", str(tmp_path / "o.json")]) == 1
+    assert main(["baseline", str(ckpt), "--batch", "0", "--json", str(tmp_path / "o.json")]) == 1
     assert "--batch sizes must be >= 1" in capsys.readouterr().err

@@ -87,7 +87,7 @@ def test_local_workers_give_the_same_bytes(exports, tmp_path):
     np.savez(tmp_path / "in.npz", input=spikes((2, 24, 16)), labels=np.arange(40) % 2)
     for workers in (1, 2):
         assert main(["simulate", str(exports / "loihi"), "--input", str(tmp_path / "in.npz"), "--chunk-samples", "16",
-                     "--workers", str(workers), "--out", str(tmp_path / f"w{workers}.json")]) == 0
+                     "--workers", str(workers), "--json", str(tmp_path / f"w{workers}.json")]) == 0
     assert (tmp_path / "w1.json").read_bytes() == (tmp_path / "w2.json").read_bytes()
     record = CounterRecord.read_json(tmp_path / "w1.json")
     assert record.samples == 40 and record.metrics["input"]["samples"] == 40

@@ -85,7 +85,7 @@ def test_unreachable_address_is_one_line_and_fast(capsys, tmp_path):
         check_reachable(address, timeout_s=2)
     with pytest.raises(ToolchainError, match="expected HOST:PORT"):
         check_reachable("headnode")
-    assert main(["data", "generate", "--out", str(tmp_path / "d.h5"), "--samples", "3", "--executor", "ray",
+    assert main(["data", "generate", "--h5", str(tmp_path / "d.h5"), "--samples", "3", "--executor", "ray",
                  "--ray-address", address]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"snn-deploy data: error: --ray-address {address}: no Ray cluster answers there (")
@@ -94,7 +94,7 @@ def test_unreachable_address_is_one_line_and_fast(capsys, tmp_path):
 
 def test_missing_ray_is_one_line(monkeypatch, capsys, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)          # `import ray` now fails as if not installed
-    assert main(["data", "generate", "--out", str(tmp_path / "d.h5"), "--samples", "3", "--executor", "ray"]) == 1
+    assert main(["data", "generate", "--h5", str(tmp_path / "d.h5"), "--samples", "3", "--executor", "ray"]) == 1
     assert capsys.readouterr().err.strip() == \
         "snn-deploy data: error: Ray is not installed: pip install 'snn-deploy[ray]'"
 
@@ -105,6 +105,6 @@ def test_missing_ray_is_one_line(monkeypatch, capsys, tmp_path):
     (["--executor", "ray", "--ray-address", "127.0.0.1:1", "--workers", "2"], "drop --workers"),
 ])
 def test_contradictory_executor_options_are_named(args, message, capsys, tmp_path):
-    assert main(["data", "generate", "--out", str(tmp_path / "d.h5"), "--samples", "3", *args]) == 1
+    assert main(["data", "generate", "--h5", str(tmp_path / "d.h5"), "--samples", "3", *args]) == 1
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err

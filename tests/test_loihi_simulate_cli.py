@@ -30,7 +30,7 @@ def test_simulate_input_npz_writes_a_counter_record(export_dir, capsys):
     np.savez(root / "sp.npz", input=synthetic.random_spikes(0, 4, 4, (2, 24, 16), rate=0.3),
              labels=np.array([0, 1, 1, 0]))
     assert main(["simulate", str(root / "exp"), "--input", str(root / "sp.npz"), "--preset", "sanafe",
-                 "--out", str(root / "rec.json")]) == 0
+                 "--json", str(root / "rec.json")]) == 0
     text = capsys.readouterr().out
     assert "accuracy (on simulator)" in text and "modelled" in text and "energy nJ" in text
     record = CounterRecord.read_json(root / "rec.json")
@@ -44,7 +44,7 @@ def test_simulate_input_npz_writes_a_counter_record(export_dir, capsys):
 def test_simulate_data_prepares_input_as_training_did(export_dir, capsys):
     root = export_dir
     data = root / "d.h5"
-    assert main(["data", "generate", "--out", str(data), "--samples", "6", "--seed", "2", "--width", "64",
+    assert main(["data", "generate", "--h5", str(data), "--samples", "6", "--seed", "2", "--width", "64",
                  "--height", "48", "--subframes", "2", "--workers", "1"]) == 0
     shutil.copytree(root / "exp", root / "exp_data")
     meta = json.loads((root / "exp_data" / "export.json").read_text())
@@ -52,10 +52,16 @@ def test_simulate_data_prepares_input_as_training_did(export_dir, capsys):
                                            encoding="binary")
     (root / "exp_data" / "export.json").write_text(json.dumps(meta))
     capsys.readouterr()
-    assert main(["simulate", str(root / "exp_data"), "--data", str(data), "--samples", "2",
-                 "--out", str(root / "rec_data.json")]) == 0
+    assert main(["simulate", str(root / "exp_data"), "--data", str(data), "--splits", "test", "--limit", "2",
+                 "--json", str(root / "rec_data.json")]) == 0
     record = CounterRecord.read_json(root / "rec_data.json")
-    assert set(record.accuracy) == {"test_in", "test_out"}
+    # "test" is test_in and test_out, reported apart and together, as in metrics.json
+    assert set(record.accuracy) == {"test_in", "test_out", "test"}
+    parts = record.metrics["test_in"]["samples"] + record.metrics["test_out"]["samples"]
+    assert record.metrics["test"]["samples"] == parts and "auc_ci95" in record.metrics["test"]
+    assert main(["simulate", str(root / "exp_data"), "--data", str(data), "--limit", "2",
+                 "--json", str(root / "rec_data.json")]) == 1          # exists: needs --force
+    assert "pass --force" in capsys.readouterr().err
     assert record.metrics["test_in"]["samples"] <= 2
 
 

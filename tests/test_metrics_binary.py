@@ -61,3 +61,48 @@ def test_classification_report_fields():
     assert report["confusion"] == [[2, 0], [1, 1]]
     assert report["accuracy_ci95"][0] < 0.75 < report["accuracy_ci95"][1]
     assert report["auc"] == 1.0
+
+
+def _report(labels, predictions, scores):
+    return M.classification_report(np.array(labels), np.array(predictions), np.array(scores, float))
+
+
+def test_auc_interval_is_hanley_mcneil():
+    # Hanley & McNeil (1982), Table 1 style check: AUC 0.8 with 50 + 50 cases has SE about 0.0441
+    low, high = M.auc_interval(0.8, 50, 50)
+    assert (high - low) / 2 / 1.959963984540054 == pytest.approx(0.0441, abs=5e-4)
+    assert math.isnan(M.auc_interval(0.8, 0, 10)[0])
+
+
+def test_a_model_that_always_says_stop_did_not_learn():
+    labels = [0] * 70 + [1] * 30
+    report = _report(labels, [0] * 100, [0.0] * 100)
+    assert report["always_stop_accuracy"] == 0.7
+    reason = M.did_not_learn(report)
+    assert "contains the always-stop rate 0.700" in reason and "AUC" in reason
+
+
+def test_chance_ranking_did_not_learn_even_above_the_stop_rate():
+    rng = np.random.default_rng(0)
+    labels = rng.integers(0, 2, 200)
+    report = _report(labels, labels, rng.random(200))        # right decisions, random scores
+    reason = M.did_not_learn(report)
+    assert reason is not None and reason.startswith("AUC") and "contains 0.5" in reason
+
+
+def test_a_model_that_learned_is_not_flagged():
+    labels = [0] * 70 + [1] * 30
+    predictions = labels[:]
+    predictions[0] = 1                                       # 99 of 100 right
+    scores = [float(p) for p in predictions]
+    assert M.did_not_learn(_report(labels, predictions, scores)) is None
+
+
+def test_pooled_report_without_auc_uses_its_parts():
+    labels = [0] * 35 + [1] * 15
+    silent = _report(labels, [0] * 50, [0.0] * 50)
+    pooled = M.pooled_report([silent, silent])
+    assert pooled["samples"] == 100 and pooled["always_stop_accuracy"] == 0.7 and "auc" not in pooled
+    assert "AUC" in M.did_not_learn(pooled, [silent, silent])
+    good = _report(labels, labels, [float(v) for v in labels])
+    assert M.did_not_learn(M.pooled_report([good, good]), [good, good]) is None

@@ -32,20 +32,20 @@ def cli(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def local_set(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scale_out") / "local.h5"
-    assert main(["data", "generate", "--out", str(path), *TINY, "--workers", "1"]) == 0
+    assert main(["data", "generate", "--h5", str(path), *TINY, "--workers", "1"]) == 0
     return path
 
 
 def test_data_generated_on_ray_is_byte_identical(ray_cluster, local_set, tmp_path):
-    assert main(["data", "generate", "--out", str(tmp_path / "ray.h5"), *TINY, "--executor", "ray"]) == 0
+    assert main(["data", "generate", "--h5", str(tmp_path / "ray.h5"), *TINY, "--executor", "ray"]) == 0
     assert (tmp_path / "ray.h5").read_bytes() == local_set.read_bytes()
 
 
 def test_a_command_starts_and_stops_its_own_cluster_or_joins_one(ray_cluster, local_set, tmp_path):
-    own = cli("data", "generate", "--out", str(tmp_path / "own.h5"), *TINY, "--executor", "ray", "--workers", "2")
+    own = cli("data", "generate", "--h5", str(tmp_path / "own.h5"), *TINY, "--executor", "ray", "--workers", "2")
     assert own.returncode == 0, own.stderr
     assert (tmp_path / "own.h5").read_bytes() == local_set.read_bytes()
-    joined = cli("data", "generate", "--out", str(tmp_path / "joined.h5"), *TINY, "--executor", "ray",
+    joined = cli("data", "generate", "--h5", str(tmp_path / "joined.h5"), *TINY, "--executor", "ray",
                  "--ray-address", ray_cluster)
     assert joined.returncode == 0, joined.stderr
     assert "segments (ray)" in joined.stderr                       # the progress bar over the cluster's tasks
@@ -87,8 +87,8 @@ def test_simulation_on_ray_writes_the_local_counter_record(ray_cluster, tmp_path
     x = (np.random.default_rng(1).random((40, 4, 2, 24, 16)) < 0.3).astype(np.float32)
     np.savez(tmp_path / "in.npz", input=x, labels=np.arange(40) % 2)
     common = ["simulate", str(tmp_path / "exp"), "--input", str(tmp_path / "in.npz"), "--chunk-samples", "16"]
-    assert main([*common, "--out", str(tmp_path / "local.json")]) == 0
-    assert main([*common, "--executor", "ray", "--out", str(tmp_path / "ray.json")]) == 0
+    assert main([*common, "--json", str(tmp_path / "local.json")]) == 0
+    assert main([*common, "--executor", "ray", "--json", str(tmp_path / "ray.json")]) == 0
     assert (tmp_path / "ray.json").read_bytes() == (tmp_path / "local.json").read_bytes()
     assert json.loads((tmp_path / "ray.json").read_text())["samples"] == 40
 

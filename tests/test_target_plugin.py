@@ -59,7 +59,7 @@ def test_toy_target_runs_export_simulate_report(toy_installed, tmp_path, capsys)
     np.savez(tmp_path / "sp.npz", input=spikes, labels=np.arange(6) % 2)
     (run / "simulate").mkdir()
     out = run / "simulate" / "synthetic-toy-unit.json"
-    assert main(["simulate", str(export_dir), "--input", str(tmp_path / "sp.npz"), "--out", str(out)]) == 0
+    assert main(["simulate", str(export_dir), "--input", str(tmp_path / "sp.npz"), "--json", str(out)]) == 0
     rec = CounterRecord.read_json(out)
     assert rec.target == "toy" and rec.preset == "unit" and rec.samples == 6 and rec.metrics["input"]["samples"] == 6
     # the reference simulator's own spikes give the counts: input spikes x each input's fan-out

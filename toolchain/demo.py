@@ -104,7 +104,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
         data = "carla-seed"
     else:
         data = str(out / "data" / "dataset.h5")
-        run.step("data", ["data", "generate", "--out", data, "--samples", str(c.samples), "--seed", str(c.seed)],
+        run.step("data", ["data", "generate", "--h5", data, "--samples", str(c.samples), "--seed", str(c.seed)],
                  [Path(data)], seed=c.seed)
     run.step("data-stats", ["data", "stats", data, "--json", str(out / "data" / "stats.json")],
              [out / "data" / "stats.json"])
@@ -118,7 +118,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
                                     "--downsample", str(c.downsample), *_train_options(model, c)],
                  [folder / "checkpoint.pt", folder / "metrics.json"], seed=c.seed)
 
-    sim_limit = ["--samples", str(c.simulate_samples)] if c.simulate_samples else []
+    sim_limit = ["--limit", str(c.simulate_samples)] if c.simulate_samples else []
     for target, model in exported:
         export_dir = out / "export" / f"{model}-{target.name}"
         ckpt = out / "train" / model / "checkpoint.pt"
@@ -128,7 +128,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
             record = out / "simulate" / f"{model}-{target.name}-{preset}.json"
             record.parent.mkdir(exist_ok=True)
             run.step(f"simulate-{target.name}-{preset}",
-                     ["simulate", str(export_dir), "--data", data, "--preset", preset, "--out", str(record), *sim_limit],
+                     ["simulate", str(export_dir), "--data", data, "--preset", preset, "--json", str(record), *sim_limit],
                      [record])
 
     for model in MODELS:
@@ -136,7 +136,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
         record.parent.mkdir(exist_ok=True)
         ckpt = out / "train" / model / "checkpoint.pt"
         run.step(f"baseline-{model}", ["baseline", str(ckpt), "--device", "cpu",
-                                       "--runs", str(c.baseline_runs), "--data", data, "--out", str(record)],
+                                       "--runs", str(c.baseline_runs), "--data", data, "--json", str(record)],
                  [record])
 
     run.step("report", ["report", str(out), "--out", str(out / "report"), "--force"], [out / "report"])

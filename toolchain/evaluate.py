@@ -88,10 +88,6 @@ def evaluate_prepared(model: torch.nn.Module, prepared: dict, batch_size: int = 
     if "test_in" in predictions and "test_out" in predictions:
         joined = [np.concatenate([predictions["test_in"][k], predictions["test_out"][k]]) for k in range(3)]
         results["test"] = M.classification_report(*joined)
-    for split, report in results.items():
-        # What a model that always says "stop" would score on the same samples.
-        stops = report["confusion"][0]
-        report["always_stop_accuracy"] = (stops[0] + stops[1]) / report["samples"] if report["samples"] else float("nan")
     return results
 
 

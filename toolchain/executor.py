@@ -239,17 +239,15 @@ def add_executor_arguments(parser: argparse.ArgumentParser, workers_default: str
     group = parser.add_argument_group(
         "where the work runs",
         "The output is the same, byte for byte, whatever executor and number of workers run it.")
-    # "%(default).0s" prints nothing; it only keeps ArgumentDefaultsHelpFormatter from adding "(default: None)".
     group.add_argument("--executor", choices=EXECUTORS, default="local",
                        help="local: processes on this machine; ray: tasks on a Ray cluster "
-                            "(pip install 'snn-deploy[ray]'; see docs/scale-out.md) (default: %(default)s)")
+                            "(pip install 'snn-deploy[ray]'; see docs/scale-out.md)")
     group.add_argument("--ray-address", metavar="HOST:PORT", default=None,
                        help="with --executor ray: the head node of a running cluster (`ray start --head` "
                             "prints it) or 'auto'; without it a local Ray cluster starts and stops with "
-                            "the command%(default).0s")
+                            "the command")
     group.add_argument("--workers", type=int, default=None,
-                       help=f"local processes, or CPUs of the local Ray cluster (default: {workers_default})"
-                            "%(default).0s")
+                       help=f"local processes, or CPUs of the local Ray cluster (default: {workers_default})")
 
 
 def executor_from_args(args: argparse.Namespace, default_workers: int | None = None) -> Executor:

@@ -2,6 +2,11 @@
 
 Confusion matrix layout: [[TN, FP], [FN, TP]] (rows: true stop, true drive; columns:
 predicted stop, predicted drive).
+
+Whether a model learned at all is a computed property (`did_not_learn`): it did not where the 95 %
+Wilson interval of its accuracy contains the always-stop rate (the share of stop samples, what a
+model that never says "drive" scores), or where the 95 % interval of its ROC AUC contains 0.5
+(chance ranking; Hanley & McNeil 1982 standard error).
 """
 
 from __future__ import annotations
@@ -61,11 +66,82 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def auc_interval(auc: float, positives: int, negatives: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95 % interval of a ROC AUC from its Hanley-McNeil (Radiology 143, 1982) standard error."""
+    if not (positives > 0 and negatives > 0) or math.isnan(auc):
+        return (float("nan"), float("nan"))
+    q1, q2 = auc / (2 - auc), 2 * auc * auc / (1 + auc)
+    variance = (auc * (1 - auc) + (positives - 1) * (q1 - auc * auc)
+                + (negatives - 1) * (q2 - auc * auc)) / (positives * negatives)
+    half = z * math.sqrt(max(variance, 0.0))
+    return (max(0.0, auc - half), min(1.0, auc + half))
+
+
 def classification_report(y_true: np.ndarray, y_pred: np.ndarray, scores: np.ndarray) -> dict:
     """All metrics of one split as JSON-ready values."""
     t, p = _as_labels(y_true), _as_labels(y_pred)
     correct = int(np.sum(t == p))
     low, high = wilson_interval(correct, len(t))
+    auc = roc_auc(t, scores)
+    positives = int(t.sum())
     return {"samples": int(len(t)), "correct": correct, "accuracy": accuracy(t, p),
-            "accuracy_ci95": [low, high], "f1": f1_score(t, p), "auc": roc_auc(t, scores),
-            "confusion": confusion_matrix(t, p).tolist()}
+            "accuracy_ci95": [low, high], "f1": f1_score(t, p), "auc": auc,
+            "auc_ci95": list(auc_interval(auc, positives, len(t) - positives)),
+            "confusion": confusion_matrix(t, p).tolist(),
+            "always_stop_accuracy": (len(t) - positives) / len(t) if len(t) else float("nan")}
+
+
+def pooled_report(parts: list[dict]) -> dict | None:
+    """The report of several splits' samples together from their reports alone (counts and
+    confusion add up; AUC needs the scores, so it is left out); None if a part lacks the counts."""
+    if not parts or not all(isinstance(p, dict) and "correct" in p and "samples" in p for p in parts):
+        return None
+    correct, samples = sum(int(p["correct"]) for p in parts), sum(int(p["samples"]) for p in parts)
+    if not samples:
+        return None
+    out = {"samples": samples, "correct": correct, "accuracy": correct / samples,
+           "accuracy_ci95": list(wilson_interval(correct, samples))}
+    if all("confusion" in p for p in parts):
+        (tn, fp), (fn, tp) = np.sum([p["confusion"] for p in parts], axis=0).tolist()
+        out.update(confusion=[[tn, fp], [fn, tp]], always_stop_accuracy=(tn + fp) / samples,
+                   f1=2 * tp / (2 * tp + fp + fn) if tp else 0.0)
+    return out
+
+
+def always_stop_rate(report: dict) -> float | None:
+    """The share of stop samples of a split: from the report, or its confusion matrix."""
+    if report.get("always_stop_accuracy") is not None:
+        return float(report["always_stop_accuracy"])
+    if "confusion" in report and report.get("samples"):
+        (tn, fp), _ = report["confusion"]
+        return (tn + fp) / report["samples"]
+    return None
+
+
+def did_not_learn(report: dict, parts: list[dict] = ()) -> str | None:
+    """Why a split's report says the model did not learn, or None where it did (or cannot tell).
+
+    Accuracy: its 95 % interval contains the always-stop rate. AUC: its 95 % interval contains
+    0.5; a pooled report without AUC uses its parts' (every part's interval contains 0.5).
+    """
+    reasons = []
+    stop, ci = always_stop_rate(report), report.get("accuracy_ci95")
+    if stop is not None and ci and ci[0] is not None and ci[0] <= stop <= ci[1]:
+        reasons.append(f"accuracy {report['accuracy']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] contains the always-stop "
+                       f"rate {stop:.3f}")
+    aucs = [report] if report.get("auc") is not None else [p for p in parts if p.get("auc") is not None]
+    intervals = [_auc_ci(r) for r in aucs]
+    if intervals and all(lo <= 0.5 <= hi for lo, hi in intervals if not math.isnan(lo)) and \
+            any(not math.isnan(lo) for lo, _ in intervals):
+        shown = "; ".join(f"{r['auc']:.3f} [{lo:.3f}, {hi:.3f}]" for r, (lo, hi) in zip(aucs, intervals))
+        reasons.append(f"AUC {shown} contains 0.5")
+    return " and ".join(reasons) or None
+
+
+def _auc_ci(report: dict) -> tuple[float, float]:
+    if report.get("auc_ci95"):
+        return tuple(float(v) for v in report["auc_ci95"])
+    if "confusion" not in report:
+        return (float("nan"), float("nan"))
+    (tn, fp), (fn, tp) = report["confusion"]
+    return auc_interval(float(report["auc"]), fn + tp, tn + fp)

@@ -6,6 +6,8 @@ of ON/OFF frames, a CNN its two observations (which it stacks as channels itself
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from toolchain.errors import ToolchainError
@@ -32,23 +34,26 @@ def synthetic_inputs(shape: tuple[int, ...], batch: int, seed: int = 0, density:
     return (rng.random((batch, *shape)) < density).astype(np.float32)
 
 
-def load_samples(data_spec: str, data_config: dict, split: str, limit: int | None,
+def load_samples(data_spec: str, data_config: dict, split: str | Sequence[str], limit: int | None,
                  expected: tuple[int, ...]) -> np.ndarray:
-    """Prepared inputs [N, T, C, H, W] of a split, as the model was trained on them."""
+    """Prepared inputs [N, T, C, H, W] of one split or several (a joint name such as "test" gives its
+    parts), the first `limit` of each, as the model was trained on them."""
     try:
         from dvs_sim import open_data
     except ImportError:
         raise ToolchainError("dvs_sim.open_data is not available, cannot read data for spike counts") from None
+    from dvs_sim.source import expand_splits
     from toolchain.preprocess import prepare_split
 
+    names = [split] if isinstance(split, str) else list(split)
     data = open_data(data_spec)
-    inputs, _ = prepare_split(data, split, data_config)
-    if limit is not None:
-        inputs = inputs[:limit]
+    parts = [prepare_split(data, part, data_config)[0][:limit or None] for part in expand_splits(names)]
+    inputs = np.concatenate(parts) if parts else np.zeros((0, *expected), np.float32)
+    where = f"data {data_spec!r} {'+'.join(names)}"
     if len(inputs) == 0:
-        raise ToolchainError(f"data {data_spec!r} split {split!r} has no samples")
+        raise ToolchainError(f"{where} has no samples")
     if tuple(inputs.shape[1:]) != tuple(expected):
-        raise ToolchainError(f"data {data_spec!r} {split}: input [T, C, H, W] = {list(inputs.shape[1:])} "
+        raise ToolchainError(f"{where}: input [T, C, H, W] = {list(inputs.shape[1:])} "
                              f"does not fit the model, which takes {list(expected)}")
     return np.ascontiguousarray(inputs, dtype=np.float32)
 

@@ -166,7 +166,7 @@ class PreparedCheckpoint:
 
 
 def prepare_checkpoint(checkpoint_path: str | Path, settings: BaselineSettings, data_spec: str | None = None,
-                       split: str = "test_in", limit: int | None = None) -> PreparedCheckpoint:
+                       split: str | list[str] = "test", limit: int | None = None) -> PreparedCheckpoint:
     """Load a snn-deploy checkpoint and its count samples. SNN spike counts need data: `data_spec`,
     or the data source the checkpoint was trained on; a CNN's counts do not depend on the data."""
     from toolchain.checkpoint import load_checkpoint
@@ -184,7 +184,8 @@ def prepare_checkpoint(checkpoint_path: str | Path, settings: BaselineSettings, 
         except (ToolchainError, OSError, ValueError) as exc:
             raise ToolchainError(f"cannot read data {spec!r} ({split}) to count the spikes of "
                                  f"{checkpoint_path}: {exc}; pass --data") from None
-        source = f"{spec} {split}, {len(samples)} samples"
+        names = split if isinstance(split, str) else "+".join(split)
+        source = f"{spec} {names}, {len(samples)} samples"
     elif spiking:
         raise ToolchainError(f"{checkpoint_path}: spike counts need data; pass --data")
     else:
@@ -194,7 +195,7 @@ def prepare_checkpoint(checkpoint_path: str | Path, settings: BaselineSettings, 
 
 
 def run_checkpoint(checkpoint_path: str | Path, settings: BaselineSettings, data_spec: str | None = None,
-                   split: str = "test_in", limit: int | None = None, progress=None) -> list[CounterRecord]:
+                   split: str | list[str] = "test", limit: int | None = None, progress=None) -> list[CounterRecord]:
     """prepare_checkpoint, then measure_model."""
     p = prepare_checkpoint(checkpoint_path, settings, data_spec, split, limit)
     return measure_model(p.model, p.model_name, p.spiking, p.shape, settings, p.samples, p.spike_source, progress)

@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from toolchain.commands.options import (HelpFormatter, add_limit, add_output_file, add_splits, output_file,
+                                       parse_splits, renamed)
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -18,25 +21,26 @@ def register(subparsers) -> None:
             "batch size (measured, with the machine). Count MACs, spike-driven ACs (SNN: from the "
             "spikes measured on --data), parameters and bytes moved per inference, and model energy "
             "from Horowitz (ISSCC 2014) per-operation figures, compute-only and with memory "
-            "(modelled). Writes a JSON list of counter records (schema snn-deploy/counters/v2), one "
-            "per runtime."),
-    )
+            "(modelled; the per-operation energy of a 45 nm ASIC, not of this CPU). Writes a JSON list of "
+            "counter records (schema snn-deploy/counters/v3), one per runtime."),
+        formatter_class=HelpFormatter)
     parser.add_argument("checkpoint", type=Path, help="snn-deploy checkpoint (.pt) from `snn-deploy train`")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
-                        help="cpu: onnxruntime and torch eager; cuda: torch on the GPU (default cpu)")
-    parser.add_argument("--batch", type=int, nargs="+", default=[1, 32], metavar="N",
-                        help="batch sizes to time (default 1 32)")
-    parser.add_argument("--runs", type=int, default=100, help="timed runs per batch size (default 100, the minimum "
+                        help="cpu: onnxruntime and torch eager; cuda: torch on the GPU")
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 32], metavar="N", help="batch sizes to time")
+    parser.add_argument("--runs", type=int, default=100, help="timed runs per batch size (100 is the minimum "
                         "for a reported figure)")
-    parser.add_argument("--warmup", type=int, default=10, help="untimed warm-up runs per batch size (default 10)")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed warm-up runs per batch size")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch and onnxruntime "
                         "(default: torch's default)")
     parser.add_argument("--data", default=None, help="data for the spike counts (an emulated HDF5 path or "
                         "carla-seed; default: the source the checkpoint was trained on; CNNs need none)")
-    parser.add_argument("--split", default="test_in", help="data split for the spike counts (default test_in)")
-    parser.add_argument("--limit", type=int, default=None, help="use at most this many samples of the split")
-    parser.add_argument("--onnx", type=Path, default=None, help="also keep the exported ONNX graph here")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write (list of counter records)")
+    add_splits(parser, "test")
+    add_limit(parser)
+    parser.add_argument("--onnx", type=Path, default=None, metavar="FILE", help="also keep the exported ONNX graph here")
+    add_output_file(parser, "--json", "JSON file to write (list of counter records)", required=True)
+    renamed(parser, "--out", "--json")
+    renamed(parser, "--split", "--splits")
     parser.set_defaults(func=handle)
 
 
@@ -68,8 +72,9 @@ def handle(args: argparse.Namespace) -> int:
 
     settings = BaselineSettings(device=args.device, batches=tuple(args.batch), runs=args.runs,
                                 warmup=args.warmup, threads=args.threads, onnx_path=args.onnx)
-    prepared = prepare_checkpoint(args.checkpoint, settings, data_spec=args.data, split=args.split,
-                                  limit=args.limit)
+    output_file(args.json, args.force)                # an existing file fails before the measurement
+    prepared = prepare_checkpoint(args.checkpoint, settings, data_spec=args.data, split=parse_splits(args.splits),
+                                  limit=args.limit or None)
     steps = 1 + 2 * len(set(args.batch)) if args.device == "cpu" else len(set(args.batch))
     with tqdm(total=steps, desc="baseline", unit="step", leave=False) as bar:
         def progress(message: str) -> None:
@@ -81,7 +86,7 @@ def handle(args: argparse.Namespace) -> int:
     payload = [record.to_dict() for record in records]
     for data in payload:      # what is written must read back as a counter record
         CounterRecord.from_dict(data)
-    write_json(args.out, payload, sort_keys=True)
+    write_json(args.json, payload, sort_keys=True)
     print(_table(records))
     first = records[0]
     print(f"spikes counted on: {first.extra['spike_source']}")
@@ -95,5 +100,5 @@ def handle(args: argparse.Namespace) -> int:
         print(f"onnxruntime {verdict} with torch: max |diff| {onnx['max_abs_diff_vs_torch']:.3g} "
               f"(tolerance {onnx['agreement_tolerance']:.3g}) on {onnx['agreement_samples']} samples")
     print(f"latency measured on {first.latency.source.split(';')[0]}; energy modelled ({first.energy.source})")
-    print(f"wrote {len(records)} records to {args.out}")
+    print(f"wrote {len(records)} records to {args.json}")
     return 0

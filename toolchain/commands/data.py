@@ -6,6 +6,7 @@ import argparse
 import json
 
 from dvs_sim.errors import DataError
+from toolchain.commands.options import SPLIT_CHOICES, SPLITS_HELP, HelpFormatter, add_output_file, output_file, renamed
 from toolchain.executor import add_executor_arguments, executor_from_args
 
 
@@ -13,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "data", help="generate, inspect and summarise DVS traffic-light data",
         description="Emulated DVS traffic-light data (dvs_sim) and the paper's CARLA seed data. "
-                    "A data argument is either an HDF5 file made by `data generate` or `carla-seed`.")
+                    "A data argument is either an HDF5 file made by `data generate` or `carla-seed`.",
+        formatter_class=HelpFormatter)
     data_sub = parser.add_subparsers(dest="data_command", metavar="<data command>", required=True)
 
     gen = data_sub.add_parser(
@@ -21,54 +23,58 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Render traffic-light scenes, run the event-camera model over them and write an HDF5 "
                     "data set with the paper's protocol: segments of 4 observations give 3 double-frame "
                     "samples; train and in-domain test on the train weathers, out-of-domain test on a "
-                    "held-out weather. Splits default to the paper's shares (60 : 12 : 18).")
-    gen.add_argument("--out", required=True, help="output .h5 file (written atomically)")
+                    "held-out weather. Splits default to the paper's shares (60 : 12 : 18).",
+        formatter_class=HelpFormatter)
+    gen.add_argument("--h5", required=True, metavar="FILE", help="the data set to write (.h5, written atomically)")
+    renamed(gen, "--out", "--h5")
     gen.add_argument("--samples", type=int, required=True, help="total samples over all splits (paper: 90)")
     gen.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same bytes")
     gen.add_argument("--weathers", nargs="+", metavar="WEATHER",
                      help="train / in-domain weathers (default: Noon_Clear Noon_Cloudy Noon_SoftRain Noon_HardRain)")
-    gen.add_argument("--test-out-weather", default="Sunset_HardRain", help="held-out weather (default: %(default)s)")
-    gen.add_argument("--width", type=int, default=512, help="sensor width in pixels (default: %(default)s)")
-    gen.add_argument("--height", type=int, default=288, help="sensor height in pixels (default: %(default)s)")
-    gen.add_argument("--interval-ms", type=float, default=100.0, help="time between observations (default: %(default)s)")
-    gen.add_argument("--subframes", type=int, default=6, help="rendered frames per observation (default: %(default)s)")
+    gen.add_argument("--test-out-weather", default="Sunset_HardRain", help="held-out weather")
+    gen.add_argument("--width", type=int, default=512, help="sensor width in pixels")
+    gen.add_argument("--height", type=int, default=288, help="sensor height in pixels")
+    gen.add_argument("--interval-ms", type=float, default=100.0, help="time between observations")
+    gen.add_argument("--subframes", type=int, default=6, help="rendered frames per observation")
     gen.add_argument("--change-probability", type=float, default=0.9,
-                     help="share of segments in which the light turns green (default: %(default)s)")
+                     help="share of segments in which the light turns green")
     gen.add_argument("--threshold-sigma", type=float, default=0.0,
                      help="per-pixel contrast-threshold mismatch (default 0, as CARLA)")
     gen.add_argument("--refractory-us", type=float, default=0.0, help="refractory period (default 0, as CARLA)")
     gen.add_argument("--no-weather-noise", action="store_true", help="do not add the weathers' sensor noise")
     gen.add_argument("--no-rgb", action="store_true", help="do not store RGB frames (smaller files)")
-    gen.add_argument("--force", action="store_true", help="overwrite an existing file")
+    gen.add_argument("--force", action="store_true", help="replace an existing FILE")
     add_executor_arguments(gen, workers_default="all cores")
     gen.set_defaults(func=run_generate)
 
     show = data_sub.add_parser("show", help="write a preview PNG of one sample",
                                description="Write one sample as a picture: the two observations in the paper's "
                                            "three colours (blue ON, red OFF, black none), the RGB frames below, "
-                                           "the traffic light's box in yellow where known.")
+                                           "the traffic light's box in yellow where known.",
+                               formatter_class=HelpFormatter)
     show.add_argument("data", help="HDF5 data set or carla-seed")
-    show.add_argument("--index", type=int, default=0, help="sample index within the split (default: 0)")
-    show.add_argument("--split", default="train", choices=("train", "test_in", "test_out"))
-    show.add_argument("--out", required=True, help="output .png")
+    show.add_argument("--index", type=int, default=0, help="sample index within the split")
+    show.add_argument("--split", default="train", choices=SPLIT_CHOICES, help=SPLITS_HELP)
+    add_output_file(show, "--png", "the picture to write (.png)", required=True)
+    renamed(show, "--out", "--png")
     show.set_defaults(func=run_show)
 
     stats = data_sub.add_parser("stats", help="print samples per split and label and event statistics",
                                 description="Samples per split and label, events per sample, ON/OFF ratio, and "
-                                            "the share of events in the traffic-light region on change frames.")
+                                            "the share of events in the traffic-light region on change frames.",
+                                formatter_class=HelpFormatter)
     stats.add_argument("data", help="HDF5 data set or carla-seed")
-    stats.add_argument("--json", help="also write the statistics to this JSON file")
+    add_output_file(stats, "--json", "also write the statistics to this JSON file")
     stats.set_defaults(func=run_stats)
 
 
 def run_generate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from dvs_sim.atomic import check_writable_target
     from dvs_sim.camera import CameraConfig
     from dvs_sim.generate import GeneratorConfig, generate_dataset
 
-    check_writable_target(args.out, force=args.force)
+    output_file(args.h5, args.force)
     config = GeneratorConfig(samples=args.samples, seed=args.seed, width=args.width, height=args.height,
                              test_out_weather=args.test_out_weather, interval_ms=args.interval_ms,
                              subframes=args.subframes, change_probability=args.change_probability,
@@ -78,8 +84,8 @@ def run_generate(args: argparse.Namespace) -> int:
     if args.weathers:
         config = replace(config, train_weathers=tuple(args.weathers))
     with executor_from_args(args) as executor:
-        sizes = generate_dataset(args.out, config, executor=executor, force=args.force)
-    print(f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + " samples")
+        sizes = generate_dataset(args.h5, config, executor=executor, force=args.force)
+    print(f"wrote {args.h5}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + " samples")
     return 0
 
 
@@ -87,17 +93,27 @@ def run_show(args: argparse.Namespace) -> int:
     from dvs_sim import open_data
     from dvs_sim.render import sample_preview, write_png
 
+    from dvs_sim.source import expand_splits
+
+    output_file(args.png, args.force)
     data = open_data(args.data)
-    n = data.num_samples(args.split)
-    if not 0 <= args.index < n:
-        raise DataError(f"--index {args.index} is out of range: split {args.split} has {n} samples")
-    ev_a, ev_b = data.events(args.split, args.index)
+    # A joint split (test) counts through its parts in order.
+    split, index = None, args.index
+    sizes = {part: data.num_samples(part) for part in expand_splits([args.split])}
+    for part, n in sizes.items():
+        if 0 <= index < n:
+            split = part
+            break
+        index -= n
+    if split is None:
+        raise DataError(f"--index {args.index} is out of range: split {args.split} has {sum(sizes.values())} samples")
+    ev_a, ev_b = data.events(split, index)
     # The CARLA seed's RGB sample i is a separate capture from its DVS sample i; still worth showing.
-    rgb = data.rgb_pair(args.split, args.index) if data.num_samples(args.split, "rgb") > args.index else None
-    box = data.light_boxes(args.split, args.index) if hasattr(data, "light_boxes") else None
-    write_png(sample_preview(ev_a, ev_b, data.height, data.width, rgb, box), args.out)
-    label = int(data.labels(args.split)[args.index])
-    print(f"wrote {args.out}: {args.split}[{args.index}] label {label} ({'drive' if label else 'stop'}), "
+    rgb = data.rgb_pair(split, index) if data.num_samples(split, "rgb") > index else None
+    box = data.light_boxes(split, index) if hasattr(data, "light_boxes") else None
+    write_png(sample_preview(ev_a, ev_b, data.height, data.width, rgb, box), args.png)
+    label = int(data.labels(split)[index])
+    print(f"wrote {args.png}: {split}[{index}] label {label} ({'drive' if label else 'stop'}), "
           f"{len(ev_a)} + {len(ev_b)} events")
     return 0
 
@@ -122,8 +138,8 @@ def run_stats(args: argparse.Namespace) -> int:
     if args.json:
         from pathlib import Path
 
-        from dvs_sim.atomic import atomic_path, check_writable_target
+        from dvs_sim.atomic import atomic_path
 
-        with atomic_path(check_writable_target(args.json)) as tmp:
+        with atomic_path(output_file(args.json, args.force)) as tmp:
             Path(tmp).write_text(json.dumps(stats, indent=2))
     return 0

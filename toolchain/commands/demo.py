@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from toolchain.commands.options import HelpFormatter, add_force
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from toolchain.demo import DemoConfig
@@ -15,10 +17,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "SNN, each target's own SNN, the CNN on DVS and the CNN on RGB briefly, export to every registered "
                     "target (`snn-deploy targets`), simulate under each of its presets, time the CPU baselines, and "
                     "write the report. Every step is a `snn-deploy` subcommand, recorded in RUN/manifest.json.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--out", default="runs/demo", help="run directory")
-    parser.add_argument("--data", choices=("emulated", "carla-seed"), default=d.data)
-    parser.add_argument("--samples", type=int, default=d.samples, help="emulated samples")
+        formatter_class=HelpFormatter)
+    parser.add_argument("--out", default="runs/demo", metavar="DIR", help="run directory")
+    parser.add_argument("--data", choices=("emulated", "carla-seed"), default=d.data,
+                        help="emulated: generate --samples samples; carla-seed: the paper's own data")
+    parser.add_argument("--samples", type=int, default=d.samples, help="emulated samples, all splits together")
     parser.add_argument("--snn-epochs", type=int, default=d.snn_epochs, help="snn-deployable training epochs")
     parser.add_argument("--grid-epochs", type=int, default=d.grid_epochs,
                         help="snn-deployable epochs on the Loihi integer grid after training")
@@ -28,11 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--cnn-channels", type=int, default=d.cnn_channels, help="conv channels of the CNNs")
     parser.add_argument("--hidden", type=int, default=d.hidden, help="width of the first linear layer")
     parser.add_argument("--downsample", type=int, default=d.downsample, help="input pooling factor")
-    parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--simulate-samples", type=int, default=d.simulate_samples,
-                        help="samples per split on the chip simulators (0: all)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of the data and of every training")
+    parser.add_argument("--simulate-limit", type=int, default=d.simulate_samples, metavar="N",
+                        help="first N samples of each test split on the chip simulators (0: all)")
     parser.add_argument("--baseline-runs", type=int, default=d.baseline_runs, help="timed runs per baseline")
-    parser.add_argument("--force", action="store_true", help="replace an existing run directory")
+    add_force(parser, "an existing run directory")
     parser.set_defaults(func=run)
 
 
@@ -45,6 +48,6 @@ def run(args: argparse.Namespace) -> int:
                         grid_epochs=args.grid_epochs, truenorth_epochs=args.truenorth_epochs,
                         cnn_epochs=args.cnn_epochs, snn_channels=args.snn_channels,
                         cnn_channels=args.cnn_channels, hidden=args.hidden, downsample=args.downsample,
-                        simulate_samples=args.simulate_samples, baseline_runs=args.baseline_runs)
+                        simulate_samples=args.simulate_limit, baseline_runs=args.baseline_runs)
     run_demo(args.out, config, force=args.force, argv=["snn-deploy", *sys.argv[1:]])
     return 0

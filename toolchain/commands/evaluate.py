@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from toolchain.commands.options import HelpFormatter, add_output_file, output_file, renamed
+
 SPLIT_ORDER = ("train", "test_in", "test_out", "test")
 SPLIT_TITLES = {"train": "train", "test_in": "test in-domain", "test_out": "test out-of-domain",
                 "test": "test (in + out)"}
@@ -15,12 +17,13 @@ def register(subparsers) -> None:
         description=("Evaluate a checkpoint (eval mode) on every split of a data set: accuracy with its "
                      "Wilson 95 % interval, F1 and ROC AUC of the drive class, the confusion matrix "
                      "[[TN FP] [FN TP]] and the always-stop accuracy beside them."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("checkpoint", help="checkpoint.pt written by `snn-deploy train`")
     p.add_argument("--data", default=None,
                    help="data set FILE or 'carla-seed' (default: the one the checkpoint was trained on)")
-    p.add_argument("--out", default=None, help="write the metrics to this JSON file")
-    p.add_argument("--batch-size", type=int, default=32)
+    add_output_file(p, "--json", "write the metrics to this JSON file")
+    renamed(p, "--out", "--json")
+    p.add_argument("--batch-size", type=int, default=32, help="samples per forward pass")
     p.set_defaults(func=run)
 
 
@@ -70,17 +73,19 @@ def run(args: argparse.Namespace) -> int:
     from dvs_sim import open_data
     from toolchain.train import write_json
 
+    if args.json:
+        output_file(args.json, args.force)
     checkpoint = load_checkpoint(args.checkpoint)
     spec = args.data or checkpoint.data_config["source"]
     data = open_data(spec)
     metrics = evaluate_checkpoint(checkpoint, data, batch_size=args.batch_size)
     print_report(metrics, f"{checkpoint.model_name} (seed {checkpoint.seed}) on {spec}, eval mode",
                  checkpoint.model_config)
-    if args.out:
-        write_json(Path(args.out), {"checkpoint": str(args.checkpoint), "data": spec,
+    if args.json:
+        write_json(Path(args.json), {"checkpoint": str(args.checkpoint), "data": spec,
                                     "model_name": checkpoint.model_name, "seed": checkpoint.seed,
                                     "data_config": checkpoint.data_config,
                                     "decision_margin": checkpoint.model_config.get("decision_margin"),
                                     "metrics": metrics})
-        print(f"wrote {args.out}")
+        print(f"wrote {args.json}")
     return 0

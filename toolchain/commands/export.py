@@ -10,6 +10,8 @@ only once the new one is done. Targets, and their options, come from hw_targets.
 from __future__ import annotations
 
 import argparse
+
+from toolchain.commands.options import HelpFormatter
 from pathlib import Path
 
 from toolchain.errors import ToolchainError
@@ -27,7 +29,7 @@ def register(subparsers) -> None:
                      "for the stated dt, export.json, summary.txt and the target's own files. The directory "
                      "is written atomically and an existing one is replaced only with --force. "
                      "`snn-deploy targets` lists the targets."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("source", help="checkpoint.pt written by `snn-deploy train`, or a .nir file")
     p.add_argument("--target", choices=[GRAPH_ONLY, *sorted(registered)], default=GRAPH_ONLY,
                    help=f"what to export for ({GRAPH_ONLY}: the graph alone)")

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from toolchain.commands.options import HelpFormatter
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "report", help="write the comparison report (Markdown, HTML, PNG) of a run directory",
+        formatter_class=HelpFormatter,
         description="Gather what the other commands wrote into RUN_DIR (train/*/metrics.json, export/*/export.json, "
                     "simulate/*.json, baseline/*.json, data/stats.json, manifest.json) and write report.md, "
                     "report.html, tables.json and PNG figures into --out. Nothing is retrained; the same run "

@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from toolchain.commands.options import (HelpFormatter, add_limit, add_output_file, add_splits, output_file,
+                                       parse_splits, renamed)
 from toolchain.errors import ToolchainError
 from toolchain.executor import add_executor_arguments, executor_from_args
 
-DEFAULT_SPLITS = ("test_in", "test_out")
+DEFAULT_SPLITS = "test"
 DEFAULT_CHUNK_SAMPLES = 256         # samples per task; a multiple of the simulation loop's batch (16)
 
 
@@ -32,17 +34,19 @@ def register(subparsers) -> None:
                      "--data the input is prepared exactly as in training and the simulator's accuracy is printed "
                      "per split; with --input a SPIKES.npz ('input' [N, T, C, H, W] binary, optional 'labels' [N]) "
                      "is run as is. Prints counters, modelled energy and latency per inference and per layer, and "
-                     "writes them as a counter record (JSON) with --out."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                     "writes them as a counter record (JSON) with --json."),
+        formatter_class=HelpFormatter)
     p.add_argument("source", help="export directory, or a file a target reads (a lava-dl netx .net file)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--data", help="data set FILE or 'carla-seed' (prepared with the export's data_config)")
     src.add_argument("--input", help="SPIKES.npz with 'input' [N, T, C, H, W] and optional 'labels' [N]")
     p.add_argument("--preset", default=None,
                    help=f"cost preset, or a FILE.json of the preset's fields (default: the target's; {presets})")
-    p.add_argument("--samples", type=int, default=0, help="first N samples of each split (0: all)")
-    p.add_argument("--splits", default=",".join(DEFAULT_SPLITS), help="comma-separated splits for --data")
-    p.add_argument("--out", default=None, help="write the counter record to this JSON file")
+    add_limit(p)
+    add_splits(p, DEFAULT_SPLITS)
+    add_output_file(p, "--json", "write the counter record to this JSON file")
+    renamed(p, "--out", "--json")
+    renamed(p, "--samples", "--limit")
     p.add_argument("--reference-check", type=int, default=0, metavar="K",
                    help=f"also run the first K samples on the target's reference implementation ({references}; "
                         f"Lava needs `make lava-env`) and check every layer and step against ours")
@@ -70,23 +74,25 @@ def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) ->
     import numpy as np
 
     from dvs_sim import open_data
+    from dvs_sim.source import expand_splits
     from toolchain.preprocess import prepare_dvs
 
     if not data_config:
         raise ToolchainError("the export has no data_config (exported from a .nir file?); use --input SPIKES.npz")
     data = open_data(spec)
     return {split: (prepare_dvs(data, split, data_config), np.asarray(data.labels(split, "dvs"), np.int64))
-            for split in splits}
+            for split in expand_splits(splits)}
 
 
 def input_sets(args: argparse.Namespace, data_config: dict | None) -> dict:
-    """The named input sets the command runs: the --data splits or the --input file, cut to --samples."""
+    """The named input sets the command runs: the --data splits (a joint split as its parts) or the
+    --input file, cut to --limit samples each."""
     if args.data:
-        sets = _inputs_from_data(args.data, data_config, [s for s in args.splits.split(",") if s])
+        sets = _inputs_from_data(args.data, data_config, parse_splits(args.splits))
     else:
         sets = _inputs_from_npz(Path(args.input))
-    if args.samples:
-        sets = {k: (x[:args.samples], None if y is None else y[:args.samples]) for k, (x, y) in sets.items()}
+    if args.limit:
+        sets = {k: (x[:args.limit], None if y is None else y[:args.limit]) for k, (x, y) in sets.items()}
     return sets
 
 
@@ -96,16 +102,25 @@ def add_metrics(simulation, sets: dict) -> None:
 
     from toolchain.metrics import classification_report, wilson_interval
 
+    from dvs_sim.source import JOINT_SPLITS
+
     record = simulation.record
+    binary = {}
     for name, (_, labels) in sets.items():
         if labels is None:
             continue
         y, pred = np.asarray(labels).reshape(-1), simulation.predictions[name]
         if set(np.unique(y)) | set(np.unique(pred)) <= {0, 1}:
-            record.metrics[name] = classification_report(y, pred, simulation.scores[name].astype(np.float64))
+            binary[name] = (y, pred, simulation.scores[name].astype(np.float64))
+            record.metrics[name] = classification_report(*binary[name])
         else:                       # not the binary stop/drive task (e.g. a foreign .net file)
             correct = record.metrics[name]["correct"]
             record.metrics[name]["accuracy_ci95"] = list(wilson_interval(correct, len(y)))
+    for joint, parts in JOINT_SPLITS.items():      # e.g. "test": its parts' samples together
+        if all(part in binary for part in parts):
+            pooled = [np.concatenate([binary[part][k] for part in parts]) for k in range(3)]
+            record.metrics[joint] = classification_report(*pooled)
+            record.accuracy[joint] = record.metrics[joint]["accuracy"]
 
 
 def print_record(record) -> None:
@@ -144,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
     from hw_targets.simulate import simulate
 
     source = Path(args.source)
+    if args.json:
+        output_file(args.json, args.force)          # an existing record fails before the simulation
     target, deployment = open_export(source)
     sets = input_sets(args, deployment.data_config)
     with executor_from_args(args, default_workers=1) as executor:
@@ -161,9 +178,7 @@ def run(args: argparse.Namespace) -> int:
         record.extra["reference_check"] = {"reference": check.reference, "identical": check.identical,
                                            "samples": check.samples, **check.details}
         print(check.summary)
-    if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        record.write_json(out)
-        print(f"wrote {out}")
+    if args.json:
+        record.write_json(output_file(args.json, args.force))
+        print(f"wrote {args.json}")
     return 0

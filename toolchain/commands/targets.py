@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from toolchain.commands.options import HelpFormatter
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "targets", help="list the hardware targets with their presets, limits and citations",
+        formatter_class=HelpFormatter,
         description="List the hardware targets registered under the entry-point group snn_deploy.targets "
                     "(snn-deploy's own and any installed package's): each target's cost presets with their "
                     "sources, its chip limits, export options and the publications behind them.")

@@ -4,23 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-
+from toolchain.commands.options import HelpFormatter, add_force
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train", help="train an SNN or CNN baseline",
         description=("Train a model on an emulated data set (HDF5 file from `snn-deploy data generate`) "
                      "or the paper's CARLA seed data, and write checkpoint.pt, metrics.json and "
-                     "curves.png (accuracy per epoch: train, test, in-domain, out-of-domain) into --out."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                     "curves.png (accuracy per epoch: train, test, test_in, test_out) into --out."),
+        formatter_class=HelpFormatter)
     p.add_argument("--model", required=True,
                    help="model name: snn, snn-deployable, cnn-dvs, cnn-rgb (or a registered variant)")
     p.add_argument("--data", required=True, help="emulated data set FILE (.h5) or 'carla-seed'")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    add_force(p, "the checkpoint, metrics and curves of an earlier training in DIR")
     p.add_argument("--epochs", type=int, default=30, help="training epochs (before any chip-grid epochs)")
     p.add_argument("--timesteps", type=int, default=2,
                    help="T: 2 = one event frame per observation (the paper); 2*b splits each observation into b bins")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed (weights, shuffling, augmentation)")
     p.add_argument("--batch-size", type=int, default=16, help="samples per optimiser step")
     p.add_argument("--lr", type=float, default=None,
                    help="Adam learning rate (default: the model's own: 1e-2 for snn and snn-deployable, "
@@ -69,6 +70,21 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def check_output_folder(out: str, force: bool) -> None:
+    """An earlier training's files in --out are replaced only with --force (before any work)."""
+    from pathlib import Path
+
+    from toolchain.errors import ToolchainError
+    from toolchain.train import CHECKPOINT_NAME, CURVES_NAME, METRICS_NAME
+
+    folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        raise ToolchainError(f"--out {folder} exists and is not a folder")
+    written = [name for name in (CHECKPOINT_NAME, METRICS_NAME, CURVES_NAME) if (folder / name).exists()]
+    if written and not force:
+        raise ToolchainError(f"--out {folder} already holds {', '.join(written)}; pass --force to replace them")
+
+
 def model_config_from_args(args: argparse.Namespace) -> dict:
     from toolchain.models import model_kind
     config = {"channels": args.channels, "hidden": args.hidden}
@@ -93,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
     from toolchain.checkpoint import load_checkpoint
 
     check_model_name(args.model)
+    check_output_folder(args.out, args.force)
     model_config = model_config_from_args(args)
     own = training_defaults(args.model)
     chip_grid = args.chip_grid or own.get("chip_grid", "none")
