@@ -235,7 +235,10 @@ def _from_v1(data: dict) -> dict:
     presets = extra.pop("presets", {})
 
     def figure(f):
-        return _figure_renamed(f, _V1_BREAKDOWN, drop=("ticks",))
+        out = _figure_renamed(f, _V1_BREAKDOWN, drop=("ticks",))
+        if out is not None and out.get("unit") == "s" and ticks and not out["breakdown"]:
+            out["breakdown"] = {"per_timestep": out["value"] / ticks}     # a fixed tick, as v2 says it
+        return out
 
     out = dict(data, schema=SCHEMA_V2, layers=layers, extra=extra,
                run_timesteps=int(extra.pop("run_timesteps", ticks) or 0),

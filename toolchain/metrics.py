@@ -130,7 +130,7 @@ def did_not_learn(report: dict, parts: list[dict] = ()) -> str | None:
         reasons.append(f"accuracy {report['accuracy']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] contains the always-stop "
                        f"rate {stop:.3f}")
     aucs = [report] if report.get("auc") is not None else [p for p in parts if p.get("auc") is not None]
-    intervals = [_auc_ci(r) for r in aucs]
+    intervals = [auc_ci95(r) for r in aucs]
     if intervals and all(lo <= 0.5 <= hi for lo, hi in intervals if not math.isnan(lo)) and \
             any(not math.isnan(lo) for lo, _ in intervals):
         shown = "; ".join(f"{r['auc']:.3f} [{lo:.3f}, {hi:.3f}]" for r, (lo, hi) in zip(aucs, intervals))
@@ -138,7 +138,10 @@ def did_not_learn(report: dict, parts: list[dict] = ()) -> str | None:
     return " and ".join(reasons) or None
 
 
-def _auc_ci(report: dict) -> tuple[float, float]:
+def auc_ci95(report: dict) -> tuple[float, float]:
+    """A report's AUC interval: recorded, or from its AUC and confusion matrix (older reports)."""
+    if report.get("auc") is None:
+        return (float("nan"), float("nan"))
     if report.get("auc_ci95"):
         return tuple(float(v) for v in report["auc_ci95"])
     if "confusion" not in report:

@@ -20,6 +20,9 @@ class TrainedModel:
     metrics: dict               # split -> classification report (toolchain.metrics)
     history: list[dict]
     curves: str | None          # relative path of the curves PNG, if any
+    train_config: dict = field(default_factory=dict)
+    model_config: dict = field(default_factory=dict)
+    data_config: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -70,21 +73,15 @@ def _records(payload, where: str) -> list[CounterRecord]:
 
 
 def _add_joint_test_accuracy(rec: CounterRecord) -> None:
-    """Simulators report test_in and test_out; the joint "test" figure is their pooled count."""
-    metrics = rec.metrics
-    if "test" in rec.accuracy:
-        return
-    parts = [metrics.get(s) for s in ("test_in", "test_out")]
-    if not all(isinstance(p, dict) and "correct" in p and "samples" in p for p in parts):
-        return
-    from toolchain.metrics import wilson_interval
+    """Records from before `simulate` reported "test" give it as the pooled test_in and test_out counts."""
+    from toolchain.metrics import pooled_report
 
-    correct = sum(int(p["correct"]) for p in parts)
-    samples = sum(int(p["samples"]) for p in parts)
-    if samples:
-        rec.accuracy["test"] = correct / samples
-        metrics["test"] = {"accuracy": correct / samples, "accuracy_ci95": list(wilson_interval(correct, samples)),
-                           "correct": correct, "samples": samples}
+    if "test" in rec.metrics:
+        return
+    pooled = pooled_report([rec.metrics.get(s) for s in ("test_in", "test_out")])
+    if pooled:
+        rec.accuracy["test"] = pooled["accuracy"]
+        rec.metrics["test"] = pooled
 
 
 def collect_run(run_dir: str | Path) -> RunData:
@@ -99,7 +96,9 @@ def collect_run(run_dir: str | Path) -> RunData:
             model=data["model_name"], source=str(path.relative_to(run_dir)),
             data=str(data.get("data_config", {}).get("source", "?")), seed=int(data.get("seed", -1)),
             metrics=data["metrics"], history=data.get("history", []),
-            curves=str(curves.relative_to(run_dir)) if curves.is_file() else None))
+            curves=str(curves.relative_to(run_dir)) if curves.is_file() else None,
+            train_config=data.get("train_config", {}), model_config=data.get("model_config", {}),
+            data_config=data.get("data_config", {})))
     for folder, bucket in (("simulate", run.simulated), ("baseline", run.baselines)):
         for path in sorted(run_dir.glob(f"{folder}/*.json")):
             rel = str(path.relative_to(run_dir))

@@ -1,11 +1,19 @@
-"""Write the report as Markdown and as an HTML page with the same content, plus PNG figures."""
+"""Write the report: report.md, the same page as report.html (rendered from the Markdown by
+Python-Markdown), PNG figures, tables.json (every table with the exact value behind each number)
+and layers.csv (every layer of every record). The folder is self-contained: figures and training
+curves are files inside it, and the references are listed at its end.
+"""
 
 from __future__ import annotations
 
-import html
+import csv
+import io
 import json
+import shutil
+from dataclasses import asdict
 from pathlib import Path
 
+import markdown
 from tabulate import tabulate
 
 from toolchain.errors import ToolchainError
@@ -13,38 +21,63 @@ from toolchain.export_dir import atomic_directory
 from toolchain.report.answers import all_answers
 from toolchain.report.collect import RunData, collect_run
 from toolchain.report.figures import all_figures
-from toolchain.report.tables import Table, all_tables
+from toolchain.report.references import Citations
+from toolchain.report.tables import (Table, accuracy_table, data_table, energy_table, files_table, layer_tables,
+                                     not_learned_lines, summary_table, targets_table, training_table)
 
 FIGURE_CAPTIONS = {
-    "accuracy.png": "Accuracy (in-domain, out-of-domain), F1 and AUC per model and platform (measured).",
-    "operations.png": "Operations per inference per target (counted).",
-    "energy.png": "Energy per inference, compute only and with memory (modelled).",
-    "latency.png": "Latency per inference (measured on CPU/GPU, modelled for the chips).",
-    "layer_energy.png": "Per-layer energy breakdown (modelled).",
-    "accuracy_energy.png": "Accuracy against energy, log axis (accuracy measured, energy modelled).",
+    "accuracy.png": "Accuracy per split with 95 % intervals, F1 and AUC per model and platform (measured).",
+    "energy_breakdown.png": "What each platform's energy per inference is spent on (modelled).",
+    "accuracy_energy.png": "Test accuracy against energy per inference, log axis (accuracy measured, energy modelled).",
+    "latency.png": "Latency per inference and what bounds it (measured on the CPU, modelled for the chips).",
+    "operations.png": "Synaptic operations per inference: effective MACs, effective ACs, dense (counted).",
+    "layer_energy.png": "Energy per layer of each model on each platform, log axis (modelled).",
     "spike_rate.png": "Spike rate per layer on the simulators (counted).",
 }
+STYLE = ("body{font-family:sans-serif;max-width:1400px;margin:auto;padding:1em;line-height:1.4}"
+         "table{border-collapse:collapse;font-size:12px;margin-bottom:1em}"
+         "td,th{border:1px solid #ccc;padding:2px 6px;vertical-align:top}th{background:#eee}"
+         "img{max-width:100%}code{background:#f4f4f4;padding:0 2px}")
+
+
+def _training_line(run: RunData) -> str:
+    parts = []
+    for t in run.trained:
+        tc, mc, dc = t.train_config, t.model_config, t.data_config
+        epochs = tc.get("epochs", len(t.history))
+        grid = f" + {tc['grid_epochs']} chip-grid" if tc.get("grid_epochs") else ""
+        parts.append(f"{t.model} {epochs}{grid} epochs, batch {tc.get('batch_size', '?')}, "
+                     f"{tc.get('optimizer', '?')} lr {tc.get('lr', '?')} {tc.get('lr_schedule', '')}".rstrip()
+                     + f", {mc.get('channels', '?')} channels, {dc.get('encoding') or dc.get('modality', '?')} input "
+                       f"{dc.get('height', '?')}x{dc.get('width', '?')}, T = {dc.get('timesteps', '?')}, seed {t.seed}")
+    data = sorted({t.data for t in run.trained})
+    return "Training: " + "; ".join(parts) + (f" (data: {', '.join(data)})." if data else ".")
 
 
 def _header(run: RunData) -> list[str]:
     lines = ["# snn-deploy report", ""]
     m = run.manifest
     if m is not None:
-        versions = ", ".join(f"{k} {v}" for k, v in sorted(m.versions.items()))
-        lines += [f"Run: `{run.run_dir.name}`, created {m.created} by `{' '.join(m.command)}`.", "",
-                  f"Machine: {m.machine.get('processor')} ({m.machine.get('cores')} cores), {m.machine.get('system')}.",
-                  "", f"Versions: {versions}.", ""]
-        # The report step itself is recorded after the report is written, so it is left out here:
-        # regenerating the report from the same run directory then gives the same text.
-        steps = [s for s in m.steps if s.name not in ("report", "skipped", "demo-config")]
-        if steps:
-            lines += ["Steps (wall time measured):", ""]
-            lines += [f"- {s.name}: {s.seconds_measured:.1f} s" + (f", seed {s.seed}" if s.seed is not None else "")
-                      for s in steps]
-            lines.append("")
-    lines += ["Every number below comes from a file in the run directory, named in the table's `source` column. "
-              "Energy and chip latency are **modelled** (counts x published per-operation figures); CPU/GPU "
-              "latency is **measured**; accuracy is measured on the run's test splits.", ""]
+        lines += [f"Run `{run.run_dir.name}`, created {m.created} by `{' '.join(m.command)}` on "
+                  f"{m.machine.get('processor')} ({m.machine.get('cores')} cores); torch "
+                  f"{m.versions.get('torch', '?')}, snn-deploy {m.versions.get('snn-deploy', '?')}.", ""]
+    if run.trained:
+        lines += [_training_line(run), ""]
+    lines += ["Energy and chip latency are **modelled** (counts x published per-operation figures, numbered "
+              "references at the end); CPU latency is **measured**; accuracy is measured on the run's test splits: "
+              "`test_in` (held-out sequences of the training weathers), `test_out` (the held-out weather), `test` "
+              "(both). Every number comes from a file of the run directory (Appendix C, tables.json).", ""]
+    return lines
+
+
+def _table_md(t: Table, level: str = "##", sources: bool = False) -> list[str]:
+    lines = [f"{level} {t.title}", ""]
+    if t.note:
+        lines += [t.note, ""]
+    headers, rows = t.headers, t.rows
+    if sources:
+        headers, rows = [*headers, "source"], [[*row, src] for row, src in zip(rows, t.sources)]
+    lines += [tabulate(rows, headers=headers, tablefmt="github", disable_numparse=True), ""]
     return lines
 
 
@@ -57,57 +90,102 @@ def _answers_md(run: RunData) -> list[str]:
     return lines
 
 
-def _table_md(t: Table) -> list[str]:
-    lines = [f"## {t.title}", ""]
-    if t.note:
-        lines += [t.note, ""]
-    lines += [tabulate(t.rows, headers=t.headers, tablefmt="github", disable_numparse=True), ""]
-    return lines
+def _figure_md(name: str) -> list[str]:
+    caption = FIGURE_CAPTIONS.get(name, name)
+    return [f"![{caption}]({name})", "", f"*{caption}*", ""]
 
 
-def markdown_report(run: RunData, tables: list[Table], figures: list[str]) -> str:
-    lines = _header(run) + _answers_md(run)
-    for t in tables:
-        lines += _table_md(t)
-    if figures:
-        lines += ["## Figures", ""]
-        for name in figures:
-            lines += [f"![{FIGURE_CAPTIONS.get(name, name)}]({name})", "", f"*{FIGURE_CAPTIONS.get(name, name)}*", ""]
-    curves = [t for t in run.trained if t.curves]
+def _curves(run: RunData, out: Path) -> list[str]:
+    """Copy each training-curves PNG into the report folder, so the page shows it wherever it lies."""
+    names = []
+    for t in run.trained:
+        if t.curves:
+            name = f"curves-{t.model}.png"
+            shutil.copyfile(run.run_dir / t.curves, out / name)
+            names.append((t.model, name))
+    return [line for model, name in names for line in (f"![{model}: accuracy per epoch]({name})", "",
+                                                        f"*{model}: accuracy per epoch (eval mode).*", "")]
+
+
+def _steps_md(run: RunData) -> list[str]:
+    m = run.manifest
+    # The report step itself is recorded after the report is written, so it is left out here:
+    # regenerating the report from the same run directory then gives the same text.
+    steps = [s for s in (m.steps if m else []) if s.name not in ("report", "skipped", "demo-config")]
+    if not steps:
+        return []
+    versions = ", ".join(f"{k} {v}" for k, v in sorted(m.versions.items()))
+    return ["### Steps of the run (wall time, measured)", "",
+            *(f"- {s.name}: {s.seconds_measured:.1f} s" + (f", seed {s.seed}" if s.seed is not None else "")
+              for s in steps), "", f"Versions: {versions}. System: {m.machine.get('system')}.", ""]
+
+
+def markdown_report(run: RunData, out: Path) -> tuple[str, list[Table]]:
+    """The report's Markdown (figures written into `out`) and every table in it."""
+    cite = Citations()
+    summary, energy, accuracy = summary_table(run, cite), energy_table(run, cite), accuracy_table(run)
+    training, data, presets, files = training_table(run), data_table(run), targets_table(run, cite), files_table(run)
+    layers = layer_tables(run)
+    figures = all_figures(run, out, cite)
+    lines = _header(run)
+    if summary.rows:
+        lines += _table_md(summary)
+        unlearned = not_learned_lines(run)
+        if unlearned:
+            lines += ["Did not learn (no answer below draws a verdict from these):", "", *unlearned, ""]
+    lines += _answers_md(run)
+    for table, figure in ((energy, "energy_breakdown.png"), (accuracy, "accuracy.png")):
+        if table.rows:
+            lines += _table_md(table)
+        if figure in figures:
+            lines += _figure_md(figure)
+    rest = [name for name in figures if name not in ("energy_breakdown.png", "accuracy.png")]
+    if rest:
+        lines += ["## Figures", ""] + [line for name in rest for line in _figure_md(name)]
+    if data is not None and data.rows:
+        lines += _table_md(data)
+    curves = _curves(run, out)
     if curves:
-        lines += ["## Training curves", ""]
-        lines += [f"- {t.model}: `{t.curves}`" for t in curves]
-        lines.append("")
-    return "\n".join(lines)
+        lines += ["## Training curves", "", *curves]
+    if layers:
+        lines += ["## Appendix A: per-layer counts and energy", "",
+                  "Every layer of each model on each platform (the presets of a chip side by side); rows add up "
+                  "to the total. All records' layers, with every counter, are in layers.csv.", ""]
+        for table in layers:
+            lines += _table_md(table, "###")
+    lines += ["## Appendix B: configuration", ""]
+    for table in (training, presets):
+        if table is not None and table.rows:
+            lines += _table_md(table, "###")
+    lines += ["## Appendix C: where the numbers come from", ""]
+    if files.rows:
+        lines += _table_md(files, "###")
+    lines += _steps_md(run)
+    lines += ["## References", "", *cite.markdown(), ""]
+    tables = [t for t in (summary, energy, accuracy, data, *layers, training, presets, files) if t is not None]
+    return "\n".join(lines), tables
 
 
-def html_report(run: RunData, tables: list[Table], figures: list[str]) -> str:
-    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>snn-deploy report</title>",
-             "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
-             "table{border-collapse:collapse;font-size:12px;margin-bottom:1em}"
-             "td,th{border:1px solid #ccc;padding:2px 6px}th{background:#eee}img{max-width:100%}</style>",
-             "</head><body>"]
-    header = _header(run)
-    parts.append(f"<h1>{html.escape(header[0].lstrip('# '))}</h1>")
-    parts += [f"<p>{html.escape(line)}</p>" for line in header[1:] if line and not line.startswith("-")]
-    parts += ["<ul>"] + [f"<li>{html.escape(line[2:])}</li>" for line in header if line.startswith("- ")] + ["</ul>"]
-    parts.append("<h2>Answers to the paper's questions</h2>")
-    for a in all_answers(run):
-        parts.append(f"<p><b>{html.escape(a.question)}</b> {html.escape(a.verdict)}</p><ul>")
-        parts += [f"<li>{html.escape(e)}</li>" for e in a.evidence]
-        parts.append("</ul>")
-    for t in tables:
-        parts.append(f"<h2>{html.escape(t.title)}</h2>")
-        if t.note:
-            parts.append(f"<p>{html.escape(t.note)}</p>")
-        parts.append(tabulate(t.rows, headers=t.headers, tablefmt="html", disable_numparse=True))
-    if figures:
-        parts.append("<h2>Figures</h2>")
-        for name in figures:
-            caption = html.escape(FIGURE_CAPTIONS.get(name, name))
-            parts.append(f"<figure><img src='{name}' alt='{caption}'><figcaption>{caption}</figcaption></figure>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
+def html_page(md: str) -> str:
+    """report.md as a standalone HTML page, rendered by Python-Markdown (tables included)."""
+    body = markdown.markdown(md, extensions=["tables"], output_format="html")
+    return (f"<!doctype html>\n<html lang='en'><head><meta charset='utf-8'><title>snn-deploy report</title>"
+            f"<style>{STYLE}</style></head><body>\n{body}\n</body></html>\n")
+
+
+def layers_csv(run: RunData) -> str:
+    """Every layer of every counter record, one row each, with every counter (NeuroBench names)."""
+    buffer = io.StringIO()
+    writer = None
+    for r in (*run.simulated, *run.baselines):
+        rec = r.record
+        for layer in rec.layers:
+            row = {"target": rec.target, "preset": rec.preset, "model": rec.model, **asdict(layer), "source": r.source}
+            if writer is None:
+                writer = csv.DictWriter(buffer, fieldnames=list(row), lineterminator="\n")
+                writer.writeheader()
+            writer.writerow(row)
+    return buffer.getvalue()
 
 
 def write_report(run_dir: str | Path, out_dir: str | Path, force: bool = True) -> Path:
@@ -117,12 +195,12 @@ def write_report(run_dir: str | Path, out_dir: str | Path, force: bool = True) -
     if not out_dir.parent.is_dir():
         raise ToolchainError(f"cannot write {out_dir}: directory {out_dir.parent} does not exist")
     with atomic_directory(out_dir, force) as tmp:
-        tables = all_tables(run)
-        figures = all_figures(run, tmp)
-        (tmp / "report.md").write_text(markdown_report(run, tables, figures))
-        (tmp / "report.html").write_text(html_report(run, tables, figures))
+        md, tables = markdown_report(run, tmp)
+        (tmp / "report.md").write_text(md)
+        (tmp / "report.html").write_text(html_page(md))
+        (tmp / "layers.csv").write_text(layers_csv(run))
         # The tables as data, so a reader (or a test) can trace each printed number to its file.
         (tmp / "tables.json").write_text(json.dumps(
-            [{"key": t.key, "title": t.title, "headers": t.headers, "rows": t.rows,
+            [{"key": t.key, "title": t.title, "headers": t.headers, "rows": t.rows, "sources": t.sources,
               "numeric": [[r, c, v] for (r, c), v in sorted(t.numeric.items())]} for t in tables], indent=1))
     return out_dir / "report.md"

@@ -1,14 +1,22 @@
-"""Report tables built from collected run data; every row names the file its numbers came from."""
+"""The report's tables, built from collected run data; each keeps the exact value behind every number it prints.
+
+Split names are the command line's and metrics.json's: test_in (held-out sequences of the training
+weathers), test_out (the held-out weather), test (both together). A model that did not learn
+(toolchain.metrics.did_not_learn) is marked so in every table it appears in.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from toolchain.report.collect import Record, RunData
+from hw_targets.counters import ENERGY_GROUPS, LayerCounts
+from toolchain.report.collect import RunData
+from toolchain.report.references import Citations
+from toolchain.report.summary import Entry, accuracy_entries, energy_entries, energy_platform, entries
 
-SPLIT_NAMES = {"train": "train", "test_in": "in-domain", "test_out": "out-of-domain", "test": "all test"}
 REPORT_SPLITS = ("test_in", "test_out", "test")
+NOT_LEARNED = "did not learn"
 
 
 def fmt(value, digits: int = 4) -> str:
@@ -29,118 +37,118 @@ def fmt(value, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
+@dataclass(frozen=True)
+class Cell:
+    """A printed cell whose leading number is `value` (kept exactly in Table.numeric)."""
+
+    value: float | None
+    text: str
+
+
 @dataclass
 class Table:
     key: str
     title: str
     headers: list[str]
-    rows: list[list[str]]
+    rows: list[list[str]] = field(default_factory=list)
     note: str = ""
     numeric: dict[tuple[int, int], float] = field(default_factory=dict)   # (row, col) -> exact value
+    sources: list[str] = field(default_factory=list)                      # the file behind each row
+
+    def add(self, cells: list, source: str = "") -> None:
+        """Append a row, remembering the exact value behind each numeric cell and the row's file."""
+        row = []
+        for col, cell in enumerate(cells):
+            if isinstance(cell, Cell):
+                if cell.value is not None and not math.isnan(cell.value):
+                    self.numeric[(len(self.rows), col)] = float(cell.value)
+                row.append(cell.text)
+            elif isinstance(cell, (int, float)) and not isinstance(cell, bool):
+                self.numeric[(len(self.rows), col)] = float(cell)
+                row.append(fmt(cell))
+            else:
+                row.append("n/a" if cell is None else str(cell))
+        self.rows.append(row)
+        self.sources.append(source)
 
 
-def _add(table: Table, cells: list) -> None:
-    """Append a row, remembering the exact value behind each numeric cell."""
-    row = []
-    for col, cell in enumerate(cells):
-        if isinstance(cell, (int, float)) and not isinstance(cell, bool):
-            table.numeric[(len(table.rows), col)] = float(cell)
-            row.append(fmt(cell))
-        else:
-            row.append("n/a" if cell is None else str(cell))
-    table.rows.append(row)
+def interval(report: dict, key: str, ci_key: str) -> Cell:
+    """'0.979 [0.957, 0.990]' for a report's value and its 95 % interval."""
+    value = report.get(key) if report else None
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return Cell(None, "n/a")
+    ci = report.get(ci_key)
+    text = f"{value:.3f}"
+    if ci and ci[0] is not None and not math.isnan(ci[0]):
+        text += f" [{ci[0]:.3f}, {ci[1]:.3f}]"
+    return Cell(float(value), text)
 
 
-def accuracy_table(run: RunData) -> Table:
-    table = Table("accuracy", "Accuracy per model and platform",
-                  ["model", "platform", "split", "accuracy", "95 % CI low", "95 % CI high", "F1", "ROC AUC",
-                   "always stop", "samples", "source"],
-                  [], note="Float models evaluated in eval mode by toolchain.evaluate; on-target accuracy from the "
-                           "integer simulators on the same prepared input. 95 % CI: Wilson score interval.")
-    for t in run.trained:
-        for split in REPORT_SPLITS:
-            m = t.metrics.get(split)
-            if not m:
-                continue
-            ci = m.get("accuracy_ci95") or [None, None]
-            _add(table, [t.model, "float (torch)", SPLIT_NAMES[split], m["accuracy"], ci[0], ci[1], m.get("f1"),
-                         m.get("auc"), m.get("always_stop_accuracy"), m.get("samples"), t.source])
-    for r in run.simulated:
-        rec = r.record
-        detail = rec.metrics
-        for split in REPORT_SPLITS:
-            if split not in rec.accuracy and split not in detail:
-                continue
-            m = detail.get(split, {})
-            ci = m.get("accuracy_ci95") or [None, None]
-            _add(table, [rec.model, f"{rec.target} (simulated)", SPLIT_NAMES[split],
-                         m.get("accuracy", rec.accuracy.get(split)), ci[0], ci[1], m.get("f1"), m.get("auc"),
-                         m.get("always_stop_accuracy"), m.get("samples"), r.source])
+def model_cell(e: Entry) -> str:
+    return f"{e.model} (**{NOT_LEARNED}**)" if e.not_learned else e.model
+
+
+def energy_cell(e: Entry, cite: Citations) -> Cell:
+    if e.energy is None:
+        return Cell(None, "n/a")
+    what = "45 nm ASIC model" if e.kind == "runtime" else e.energy.kind
+    return Cell(e.energy.value * 1e6, f"{fmt(e.energy.value * 1e6)} µJ ({what}) {cite.mark(e.energy.source)}")
+
+
+def latency_cell(e: Entry, cite: Citations) -> Cell:
+    lat = e.latency
+    if lat is None:
+        return Cell(None, "n/a")
+    mark = "" if lat.kind == "measured" else " " + cite.mark(lat.source)
+    return Cell(lat.value * 1e3, f"{fmt(lat.value * 1e3)} ms ({lat.kind}){mark}")
+
+
+def summary_table(run: RunData, cite: Citations) -> Table:
+    table = Table("summary", "Summary: model x platform",
+                  ["model", "platform", "test accuracy [95 % CI]", "F1", "AUC [95 % CI]",
+                   "energy per inference", "largest energy term", "latency per inference", "latency bounded by",
+                   "synaptic ops (effective)", "activation sparsity", "cores used / chip"],
+                  note=("One row per model and platform; a chip appears once per cost preset. Accuracy on the "
+                        f"test split (test_in and test_out together) with its 95 % Wilson interval "
+                        f"{cite.key('wilson1927')}, AUC with its Hanley-McNeil interval {cite.key('hanley1982')}; "
+                        f"*{NOT_LEARNED}*: the accuracy interval contains the always-stop rate or the AUC interval "
+                        f"contains 0.5. Energy is modelled (counts x published per-operation figures; a CPU "
+                        f"runtime's is the 45 nm ASIC model, not the CPU's), a chip's latency modelled and a "
+                        f"runtime's measured. Synaptic operations and sparsity in NeuroBench's terms "
+                        f"{cite.key('yik2025')}."))
+    for e in entries(run):
+        test, rec = e.test, e.record
+        cores = e.cores_used()
+        table.add([model_cell(e), e.platform, interval(test, "accuracy", "accuracy_ci95"), test.get("f1"),
+                   interval(test, "auc", "auc_ci95"), energy_cell(e, cite), e.largest_energy_term(),
+                   latency_cell(e, cite), e.latency_bound(),
+                   rec.totals()["synaptic_operations"] if rec else None,
+                   rec.activation_sparsity if rec else None,
+                   Cell(cores[0], f"{cores[0]:,} / {cores[1]:,}") if cores else "n/a"],
+                  e.source or e.accuracy_source)
     return table
 
 
-def compute_only_j(rec) -> float | None:
-    """The compute-only share of a record's modelled energy (CPU/GPU baselines), if it has one."""
-    if rec.energy is None or rec.energy_compute_only is None:
+def not_learned_lines(run: RunData) -> list[str]:
+    """One line per model and platform that did not learn, with the reason."""
+    return [f"- {e.model} on {e.platform}: {e.not_learned}." for e in accuracy_entries(run) if e.not_learned]
+
+
+def training_table(run: RunData) -> Table | None:
+    if not run.trained:
         return None
-    return float(rec.energy_compute_only.value)
-
-
-def _records(run: RunData) -> list[Record]:
-    return [*run.simulated, *run.baselines]
-
-
-def operations_table(run: RunData) -> Table:
-    table = Table("operations", "Operations per inference (counted)",
-                  ["target", "model", "timesteps", "synaptic ops", "MACs", "ACs", "spikes", "neuron updates",
-                   "hops", "cores", "source"], [],
-                  note="Counted by the simulators (spike-driven synaptic operations, neuron updates, routing hops) "
-                       "and by the baselines' operation counter (MACs of the dense CNN, ACs of the spike-driven "
-                       "float SNN). Per inference = per sample, averaged over the samples run.")
-    for r in _records(run):
-        rec, tot = r.record, r.record.totals()
-        _add(table, [rec.target, rec.model, rec.timesteps, tot["synaptic_operations"], tot["effective_macs"], tot["effective_acs"],
-                     tot["spikes_out"], tot["membrane_updates_active"] + tot["membrane_updates_inactive"],
-                     tot["hops"], rec.resources.get("cores"), r.source])
-    return table
-
-
-def energy_table(run: RunData) -> Table:
-    table = Table("energy", "Energy and latency per inference",
-                  ["target", "model", "preset", "energy (uJ)", "energy kind", "compute only (uJ)",
-                   "with memory (uJ)", "latency (ms)", "latency kind", "energy source", "latency source", "source"],
-                  [], note="'modelled' = counts x published per-operation figures (source column); "
-                           "'measured' = wall-clock time on the machine named in the source column.")
-    for r in _records(run):
-        rec = r.record
-        e, lat = rec.energy, rec.latency
-        compute = compute_only_j(rec)
-        memory = e.value if e is not None and compute is not None else None
-        _add(table, [rec.target, rec.model, rec.preset or "-",
-                     e.value * 1e6 if e else None, e.kind if e else None,
-                     compute * 1e6 if compute is not None else None,
-                     memory * 1e6 if memory is not None else None,
-                     lat.value * 1e3 if lat else None, lat.kind if lat else None,
-                     e.source if e else None, lat.source if lat else None, r.source])
-    return table
-
-
-def layer_table(run: RunData) -> Table:
-    table = Table("layers", "Per-layer counts and modelled energy",
-                  ["target", "preset", "model", "layer", "neurons", "hardware neurons", "synaptic ops", "MACs",
-                   "spikes", "spike rate (per neuron per step)", "cores", "energy (uJ)", "source"], [],
-                  note="Neurons are the model's; hardware neurons include the copies a chip makes of them "
-                       "(TrueNorth), and spikes are the hardware's. Spike rate = spikes per inference / (hardware "
-                       "neurons x timesteps). Energy is modelled with the record's preset.")
-    # Layers that did nothing countable (reshapes, activations folded into counts elsewhere) are left out.
-    for r in [*run.simulated, *run.baselines_per_model()]:
-        rec = r.record
-        for layer in rec.layers:
-            if not (layer.neurons or layer.synaptic_operations or layer.effective_macs or layer.effective_acs or layer.spikes_out):
-                continue
-            _add(table, [rec.target, rec.preset or "-", rec.model, layer.name, layer.neurons, layer.neurons_hardware,
-                         layer.synaptic_operations, layer.effective_macs, layer.spikes_out, layer.spike_rate(rec.timesteps),
-                         layer.cores, layer.energy_j * 1e6, r.source])
+    table = Table("training", "Training configuration",
+                  ["model", "epochs", "batch", "optimiser, lr, schedule", "loss", "channels", "hidden", "input",
+                   "timesteps", "seed", "data"])
+    for t in run.trained:
+        tc, mc, dc = t.train_config, t.model_config, t.data_config
+        epochs = tc.get("epochs", len(t.history) or None)
+        grid = tc.get("grid_epochs")
+        table.add([t.model, Cell(epochs, f"{epochs}" + (f" + {grid} on the chip grid" if grid else "")),
+                   tc.get("batch_size"), f"{tc.get('optimizer', '?')}, {tc.get('lr', '?')}, {tc.get('lr_schedule', '?')}",
+                   tc.get("loss"), mc.get("channels"), mc.get("hidden"),
+                   f"{dc.get('modality', '?')} {dc.get('encoding') or ''} {dc.get('height', '?')}x{dc.get('width', '?')}"
+                   .replace("  ", " "), dc.get("timesteps"), t.seed, dc.get("source", t.data)], t.source)
     return table
 
 
@@ -149,33 +157,105 @@ def data_table(run: RunData) -> Table | None:
         return None
     source, stats = run.data_stats
     table = Table("data", f"Data: {stats.get('source', '?')}",
-                  ["split", "samples", "drive", "stop", "events per sample", "events per pixel per observation",
-                   "ON/OFF ratio", "source"], [])
+                  ["split", "samples", "drive", "stop", "always-stop rate", "events per sample",
+                   "events per pixel per observation", "ON/OFF ratio"])
     for split, s in stats.get("splits", {}).items():
-        _add(table, [SPLIT_NAMES.get(split, split), s["samples"], s["drive"], s["stop"],
-                     s["events_per_sample_mean"], s["events_per_pixel_per_observation"], s["on_off_ratio"], source])
+        table.add([split, s["samples"], s["drive"], s["stop"], s["stop"] / s["samples"] if s["samples"] else None,
+                   s["events_per_sample_mean"], s["events_per_pixel_per_observation"], s["on_off_ratio"]], source)
     return table
 
 
-def targets_table(run: RunData) -> Table:
+def accuracy_table(run: RunData) -> Table:
+    table = Table("accuracy", "Accuracy per split",
+                  ["model", "platform", *(f"{s} accuracy [95 % CI]" for s in REPORT_SPLITS), "test F1",
+                   "test AUC [95 % CI]", "always-stop rate (test)", "test samples"],
+                  note="A chip's presets share its accuracy, and a model's runtimes the float model's: one row each.")
+    for e in accuracy_entries(run):
+        test = e.test
+        table.add([model_cell(e), e.platform.split(" (")[0] if e.kind == "chip" else "PyTorch (float, eval mode)",
+                   *(interval(test if s == "test" else e.metrics.get(s, {}), "accuracy", "accuracy_ci95")
+                     for s in REPORT_SPLITS),
+                   test.get("f1"), interval(test, "auc", "auc_ci95"), e.always_stop, test.get("samples")],
+                  e.accuracy_source)
+    return table
+
+
+def energy_table(run: RunData, cite: Citations) -> Table:
+    groups = list(ENERGY_GROUPS)
+    table = Table("energy", "Energy per inference by part (µJ, modelled)",
+                  ["model", "platform", *groups, "total", "compute only", "sources"],
+                  note=("The parts add up to the total. Routing: spike generation, messages and mesh hops; "
+                        "memory: weight and activation traffic (CPU/GPU model only, as Dampfhoffer et al. "
+                        f"{cite.key('dampfhoffer2023')} advise); static: the power of the whole chip over the "
+                        "inference. A CPU/GPU model's energy is the same for every runtime."))
+    for e in energy_entries(run):
+        parts = e.energy_groups()
+        compute = e.record.energy_compute_only
+        table.add([model_cell(e), energy_platform(e), *(parts[g] * 1e6 for g in groups), e.energy.value * 1e6,
+                   compute.value * 1e6 if compute else None, cite.mark(e.energy.source)], e.source)
+    return table
+
+
+def _unattributed(layers: list[LayerCounts], total_j: float, static_j: float) -> tuple[str, float] | None:
+    rest = total_j - sum(layer.energy_j for layer in layers)
+    if abs(rest) <= 1e-9 * max(abs(total_j), 1e-30):
+        return None
+    if static_j and abs(rest - static_j) <= 1e-6 * abs(static_j):
+        return "static power (whole chip, not per layer)", rest
+    return "not attributed to a layer", rest
+
+
+def layer_tables(run: RunData) -> list[Table]:
+    """Per model and platform, every layer (rows add up to the record's energy), the energy per preset."""
+    tables = []
+    groups: dict[tuple[str, str], list[Entry]] = {}
+    for e in energy_entries(run):
+        groups.setdefault((e.model, e.record.target if e.kind == "chip" else "runtime"), []).append(e)
+    for (model, _), members in groups.items():
+        first = members[0]
+        rec = first.record
+        platform = first.platform.split(" (")[0] if first.kind == "chip" else energy_platform(first)
+        presets = [m.record.preset or "-" for m in members]
+        table = Table(f"layers-{model}-{platform}", f"{model} on {platform}",
+                      ["layer", "neurons", "hardware neurons", "synaptic ops (effective)", "dense synaptic ops",
+                       "spikes", "spike rate", "cores", *(f"energy µJ ({p})" for p in presets)])
+        for i, layer in enumerate(rec.layers):
+            table.add([layer.name, layer.neurons, layer.neurons_hardware, layer.synaptic_operations,
+                       layer.dense_synaptic_operations, layer.spikes_out, layer.spike_rate(rec.timesteps), layer.cores,
+                       *(m.record.layers[i].energy_j * 1e6 for m in members)], first.source)
+        rests = [_unattributed(m.record.layers, m.energy.value, m.energy.breakdown.get("static", 0.0)) for m in members]
+        if any(rests):
+            name = next(r[0] for r in rests if r)
+            table.add([name, None, None, None, None, None, None, None, *((r[1] if r else 0.0) * 1e6 for r in rests)],
+                      first.source)
+        totals = rec.totals()
+        table.add(["total", sum(layer.neurons for layer in rec.layers),
+                   sum(layer.neurons_hardware for layer in rec.layers), totals["synaptic_operations"],
+                   totals["dense_synaptic_operations"], totals["spikes_out"], None,
+                   sum(layer.cores for layer in rec.layers), *(m.energy.value * 1e6 for m in members)], first.source)
+        tables.append(table)
+    return tables
+
+
+def targets_table(run: RunData, cite: Citations) -> Table:
     """The presets of every simulated target and where their figures come from (hw_targets.registry)."""
     from hw_targets.registry import targets
 
     registered = targets()
     table = Table("targets", "Hardware targets and their cost presets",
-                  ["target", "preset", "used here", "figures from", "source"], [],
-                  note="Every energy and latency figure of a chip is modelled: counts x the preset's per-operation "
-                       "figures. `snn-deploy targets` lists the chips' limits and the publications behind them.")
+                  ["target", "preset", "used here", "figures from", "reference"],
+                  note="`snn-deploy targets` lists each chip's limits and the publications behind them.")
     used = {(r.record.target, r.record.preset) for r in run.simulated}
     for name in sorted({target for target, _ in used}):
         target = registered.get(name)
         for preset_name, preset in (target.presets.items() if target else ()):
-            _add(table, [name, preset_name, "yes" if (name, preset_name) in used else "no", preset.source,
-                         "snn-deploy targets"])
+            table.add([name, preset_name, "yes" if (name, preset_name) in used else "no", preset.source,
+                       cite.mark(preset.source)], "snn-deploy targets")
     return table
 
 
-def all_tables(run: RunData) -> list[Table]:
-    tables = [data_table(run), accuracy_table(run), operations_table(run), energy_table(run), layer_table(run),
-              targets_table(run)]
-    return [t for t in tables if t is not None and t.rows]
+def files_table(run: RunData) -> Table:
+    table = Table("files", "Files behind each summary row", ["model", "platform", "accuracy from", "counts from"])
+    for e in entries(run):
+        table.add([e.model, e.platform, e.accuracy_source or "n/a", e.source or "n/a"], e.source or e.accuracy_source)
+    return table
