@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test bench clean lava-env
+.PHONY: venv demo test bench clean lava-env browser
 
 venv: $(STAMP)
 
@@ -23,8 +23,18 @@ demo: $(STAMP)
 	$(VENV)/bin/snn-deploy demo --out runs/demo --force
 
 # loadgroup: the Ray tests (xdist_group "ray") share one pytest worker, hence one local Ray cluster.
-test: $(STAMP) lava-env
+test: $(STAMP) lava-env browser
 	SNN_DEPLOY_LAVA_VENV='$(LAVA_VENV)' $(PY) -m pytest -n 2 --dist loadgroup -q tests
+
+# Debian's chromium for the test that renders report.html in a real browser. Installed once where
+# apt-get runs as root (CI machines); anywhere else, or offline, that test is skipped.
+browser:
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "browser: installing Debian's chromium"; \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+	  || echo "browser: chromium could not be installed; the headless-browser test will be skipped"; \
+	else echo "browser: no chromium (apt-get install chromium); the headless-browser test will be skipped"; fi
 
 # Lava reference venv for the Loihi conformance tests (lava-nc/lava-dl need Python 3.10, numpy<2,
 # torch 2.3: about 3 GB of wheels). It lives outside the checkout, keyed by the pins, so every

@@ -1,8 +1,16 @@
 """The event array layout shared by the camera model, data sets and loaders.
 
-Events are a structured numpy array with fields x, y, t, p, the layout tonic uses:
-x, y pixel column and row (uint16), t timestamp in microseconds (int64), p polarity
-(int8: +1 ON, -1 OFF). Arrays are sorted by t (stable, ties keep pixel order).
+Events are a structured numpy array with fields x, y, t, p: x, y pixel column and row (uint16),
+t timestamp in microseconds (int64), p polarity (int8: +1 ON, -1 OFF). Arrays are sorted by t
+(stable, ties keep pixel order). Frames are float32 [2, H, W] counts with ON in channel 0.
+
+tonic (the event-data library) names the same fields but takes p in {0, 1} with ON = 1, and its
+ToFrame puts polarity p in channel p (ON last). `to_tonic` converts events; with
+`tonic.transforms.ToFrame(sensor_size=(W, H, 2), time_window=(t_end - t_start) / bins,
+start_time=t_start, end_time=t_end + 1, include_incomplete=True)` tonic bins an observation's
+window into bins + 1 frames, the last holding the events at exactly t_end, which our last bin
+includes; `from_tonic_frames` folds that frame in and puts ON first, giving exactly
+`binned_event_frames` (tests/test_events_tonic.py checks it with tonic itself).
 """
 
 from __future__ import annotations
@@ -52,3 +60,23 @@ def binned_event_frames(events: np.ndarray, height: int, width: int,
     flat = ((b * 2 + channel) * height + inside["y"].astype(np.intp)) * width + inside["x"].astype(np.intp)
     counts = np.bincount(flat, minlength=bins * 2 * height * width)
     return counts.reshape(bins, 2, height, width).astype(np.float32)
+
+
+def to_tonic(events: np.ndarray) -> np.ndarray:
+    """The events in tonic's layout: the same fields, p in {0, 1} with ON = 1."""
+    out = np.empty(len(events), dtype=[("x", np.uint16), ("y", np.uint16), ("t", np.int64), ("p", np.uint8)])
+    out["x"], out["y"], out["t"] = events["x"], events["y"], events["t"]
+    out["p"] = events["p"] > 0
+    return out
+
+
+def from_tonic_frames(frames: np.ndarray, bins: int) -> np.ndarray:
+    """tonic ToFrame output [bins + 1, 2, H, W] (settings in the module docstring) as our frames
+    float32 [bins, 2, H, W]: the end-edge frame added to the last bin, ON moved to channel 0."""
+    frames = np.asarray(frames, np.float32)
+    if frames.shape[0] != bins + 1:
+        raise ValueError(f"expected {bins + 1} tonic frames (include_incomplete=True, end_time=t_end + 1), "
+                         f"got {frames.shape[0]}")
+    ours = frames[:bins].copy()
+    ours[-1] += frames[bins]
+    return ours[:, ::-1].copy()

@@ -71,7 +71,11 @@ def test_toy_target_runs_export_simulate_report(toy_installed, tmp_path, capsys)
 
     assert main(["report", str(run), "--out", str(run / "report")]) == 0
     tables = {t["key"]: t for t in json.loads((run / "report" / "tables.json").read_text())}
-    assert ["toy", "unit", "yes", "toy figures for tests: 1 pJ per synaptic operation, 1 ms tick",
-            "snn-deploy targets"] in tables["targets"]["rows"]
-    energy_rows = [row for row in tables["energy"]["rows"] if row[0] == "toy"]
-    assert energy_rows and energy_rows[0][-1] == "simulate/synthetic-toy-unit.json"
+    row = next(r for r in tables["targets"]["rows"] if r[0] == "toy")
+    assert row[:4] == ["toy", "unit", "yes", "toy figures for tests: 1 pJ per synaptic operation, 1 ms tick"]
+    # a source that names no known publication is a numbered reference of its own
+    md = (run / "report" / "report.md").read_text()
+    assert f"{row[4].strip('[]')}. toy figures for tests: 1 pJ per synaptic operation" in md
+    energy = tables["energy"]
+    at = energy["sources"].index("simulate/synthetic-toy-unit.json")
+    assert energy["rows"][at][1] == "Toy (unit)"
