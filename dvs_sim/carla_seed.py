@@ -1,4 +1,4 @@
-"""Loader for the paper's own CARLA frames (../shared/carla_seed, MIT licence).
+"""Loader for the paper's own CARLA frames (carla-seed: $SNN_DEPLOY_SHARED/carla_seed, MIT licence).
 
 DVS frames are 512x288 RGB PNGs from CARLA's DVS camera: blue (0,0,255) is an ON event, red
 (255,0,0) an OFF event, black none. Polarity is decoded from the red and blue channels directly:

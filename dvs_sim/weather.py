@@ -4,8 +4,8 @@ A `Weather` holds everything that changes with the weather: the light (sky colou
 sun levels, sun angles), clouds, rain streaks and splashes, how wet the road is, haze, and the
 sensor noise rates the event-camera model adds. Colours are display RGB in [0, 1].
 
-The values are modelling choices tuned by eye against the CARLA seed frames
-(../shared/carla_seed/rgb_data), not measurements. Rain streak counts and opacities were set so
+The values are modelling choices tuned by eye against the CARLA seed data's RGB frames, not
+measurements. Rain streak counts and opacities were set so
 that rain alone makes about as many active DVS pixels per frame as the seed data's hard-rain
 event frames (about 0.6 % of pixels in 50 ms).
 

@@ -1,4 +1,4 @@
-"""The loader of the paper's CARLA frames (../shared/carla_seed)."""
+"""The loader of the paper's CARLA frames (the carla-seed data source)."""
 
 import numpy as np
 import pytest

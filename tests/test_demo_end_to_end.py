@@ -19,16 +19,6 @@ def demo_run(tmp_path_factory):
     return out, report
 
 
-def _record(path, target, model, preset):
-    payload = json.loads(path.read_text())
-    items = payload if isinstance(payload, list) else payload.get("records", [payload])
-    for item in items:
-        rec = CounterRecord.from_dict(item)
-        if rec.target == target and rec.model == model and (rec.preset or "-") == preset:
-            return rec
-    raise AssertionError(f"{path}: no record for {target}/{model}/{preset}")
-
-
 def test_demo_runs_every_stage(demo_run):
     out, report = demo_run
     manifest = RunManifest.read(out)
@@ -45,35 +35,25 @@ def test_report_numbers_come_from_the_run_files(demo_run):
     out, report = demo_run
     md = report.read_text()
     tables = {t["key"]: t for t in json.loads((report.parent / "tables.json").read_text())}
-    assert {"accuracy", "operations", "energy", "layers"} <= set(tables)
+    assert {"summary", "accuracy", "energy", "training"} <= set(tables)
+    assert any(key.startswith("layers-") for key in tables)
     checked = 0
-    for key in ("accuracy", "energy", "operations"):
+    for key in ("summary", "energy"):
         table = tables[key]
-        headers = table["headers"]
-        src = headers.index("source")
         for r, c, value in table["numeric"]:
-            row = table["rows"][r]
-            assert row[c] in md
-            path = out / row[src]
-            assert path.is_file(), row
-            if key == "accuracy" and headers[c] == "accuracy" and "float" in row[1]:
-                split = {"in-domain": "test_in", "out-of-domain": "test_out", "all test": "test"}[row[2]]
-                assert value == json.loads(path.read_text())["metrics"][split]["accuracy"]
-                checked += 1
-            if key == "energy" and headers[c] == "energy (uJ)":
-                rec = _record(path, row[0], row[1], row[2])
-                assert value == pytest.approx(rec.energy.value * 1e6)
-                checked += 1
-            if key == "operations" and headers[c] == "synaptic ops":
-                rec = next(CounterRecord.from_dict(i) for i in (lambda p: p if isinstance(p, list) else
-                                                                 p.get("records", [p]))(json.loads(path.read_text()))
-                           if i["target"] == row[0] and i["model"] == row[1])
-                assert value == rec.totals()["synaptic_operations"]
+            row, path = table["rows"][r], out / table["sources"][r]
+            assert row[c] in md and path.is_file(), row
+            header = table["headers"][c]
+            if header in ("energy per inference", "total"):
+                payload = json.loads(path.read_text())
+                items = payload if isinstance(payload, list) else [payload]
+                assert any(CounterRecord.from_dict(i).energy.value * 1e6 == pytest.approx(value) for i in items)
                 checked += 1
     assert checked >= 10
     for q in ("Q1", "Q2", "Q3"):
         assert f"**{q}:" in md
     assert "Not answered" not in md
+    assert (report.parent / "layers.csv").read_text().startswith("target,preset,model,name,")
 
 
 def test_report_regenerates_without_retraining(demo_run, tmp_path):

@@ -1,6 +1,6 @@
 """What a Loihi chip is: structural limits and per-operation cost presets, each with its source.
 
-Sources (full list in ../shared/reference/hardware.md):
+Sources (full references in docs/references.md):
 - [D18] Davies et al., "Loihi: a neuromorphic manycore processor with on-chip learning",
   IEEE Micro 38(1), 2018, Table 2 (pre-silicon SDF/SPICE figures at 0.75 V).
 - [SF25] Boyle et al., "SANA-FE", IEEE TCAD 2025, doi 10.1109/TCAD.2025.3537971, arch/loihi.yaml
@@ -84,7 +84,7 @@ SANAFE = LoihiPreset(
     synop_conv_pj=24.0, synop_conv_ns=3.1,        # [SF25] synapse op, conv
     update_inactive_pj=51.2,                      # [SF25] soma access (every compartment, every step)
     update_active_pj=51.2 + 21.6,                 # [SF25] soma access + soma update
-    update_active_ns=8.4, update_inactive_ns=5.3,  # not in hardware.md for SF25: [D18] times kept
+    update_active_ns=8.4, update_inactive_ns=5.3,  # SF25 gives no update times: [D18]'s kept
     spike_out_pj=69.3,                            # [SF25] soma spike out
     message_pj=111.0, message_ns=2.1,             # [SF25] axon out per message; time from [D18]
     hop_ew_pj=3.0, hop_ew_ns=4.1,                 # [SF25] E-W hop

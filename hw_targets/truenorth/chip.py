@@ -1,6 +1,6 @@
 """Frozen description of a TrueNorth-style chip and its energy presets, each number with its source.
 
-Sources (see ../shared/reference/hardware.md):
+Sources (full references in docs/references.md):
 - [M14] Merolla et al., "A million spiking-neuron integrated circuit ...", Science 345, 2014.
 - [A15] Akopyan et al., "TrueNorth: design and tool flow ...", IEEE TCAD 34(10), 2015.
 - [C13] Cassidy et al., "Cognitive computing building block ...", IJCNN 2013 (neuron model).
@@ -76,7 +76,7 @@ class TrueNorthPreset:
 
 
 # [M14]: 0.8 V power sweep of the chip running a recurrent network at 128 active synapses per
-# neuron: total power 68 / 71 / 94 mW at mean rates 11.6 / 20.1 / 95.9 Hz (hardware.md).
+# neuron: total power 68 / 71 / 94 mW at mean rates 11.6 / 20.1 / 95.9 Hz [M14].
 SWEEP_RATES_HZ = (11.6, 20.1, 95.9)
 SWEEP_POWER_W = (68e-3, 71e-3, 94e-3)
 CHIP_NEURONS = 4096 * 256               # [M14] 1,048,576 neurons
@@ -88,7 +88,8 @@ def fit_marginal_energy(rates_hz=SWEEP_RATES_HZ, power_w=SWEEP_POWER_W,
     """Least-squares line power = static + e * (synaptic events/s); returns (e in J, static in W).
 
     events/s = rate * neurons * synapses: 1.56e9, 2.70e9 and 1.29e10 events/s for the sweep,
-    which gives e = 2.30 pJ per event and static = 64.4 mW (hardware.md, "marginal").
+    which gives e = 2.28 pJ per event and static = 64.6 mW (the "marginal" preset; the two end points
+    alone give 2.30 pJ and 64.4 mW).
     """
     events = np.asarray(rates_hz, dtype=float) * neurons * synapses
     slope, intercept = np.polyfit(events, np.asarray(power_w, dtype=float), 1)
@@ -97,7 +98,7 @@ def fit_marginal_energy(rates_hz=SWEEP_RATES_HZ, power_w=SWEEP_POWER_W,
 
 _MARGINAL_E, _MARGINAL_STATIC = fit_marginal_energy()
 
-# [A15] about 2.3 pJ per hop: 72 fJ/bit x 32-bit packet (hardware.md).
+# [A15] about 2.3 pJ per hop: 72 fJ/bit x 32-bit packet.
 HOP_ENERGY_J = 72e-15 * 32
 
 PRESETS: dict[str, TrueNorthPreset] = {

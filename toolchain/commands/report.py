@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolchain.commands.options import HelpFormatter
+from toolchain.commands.options import HelpFormatter, add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,8 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "report.html, tables.json and PNG figures into --out. Nothing is retrained; the same run "
                     "directory always gives the same report.")
     parser.add_argument("run_dir", help="run directory (as written by `snn-deploy demo`)")
-    parser.add_argument("--out", help="output directory (default: RUN_DIR/report)")
-    parser.add_argument("--force", action="store_true", help="replace an existing output directory")
+    parser.add_argument("--out", metavar="DIR", help="output directory (default: RUN_DIR/report)")
+    add_force(parser, "an existing DIR")
     parser.set_defaults(func=run)
 
 
@@ -27,6 +27,6 @@ def run(args: argparse.Namespace) -> int:
     from toolchain.report.render import write_report
 
     out = Path(args.out) if args.out else Path(args.run_dir) / "report"
-    path = write_report(args.run_dir, out, force=args.force or args.out is None)
+    path = write_report(args.run_dir, out, force=args.force)
     print(f"report: {path} (HTML: {path.with_name('report.html')})")
     return 0
