@@ -254,7 +254,7 @@ def test_cli_train_then_evaluate(tiny_data, tmp_path, monkeypatch, capsys):
                "--downsample", "1", "--channels", "4", "--hidden", "8", "--batch-size", "8"])
     assert rc == 0
     assert (out / "checkpoint.pt").is_file()
-    rc = main(["evaluate", str(out / "checkpoint.pt"), "--out", str(tmp_path / "eval.json")])
+    rc = main(["evaluate", str(out / "checkpoint.pt"), "--json", str(tmp_path / "eval.json")])
     printed = capsys.readouterr().out
     assert rc == 0 and "test out-of-domain" in printed and "always stop" in printed
     result = json.loads((tmp_path / "eval.json").read_text())
@@ -309,6 +309,6 @@ def test_cli_decision_rule_is_saved_and_printed(tiny_data, tmp_path, monkeypatch
     assert "drive - stop output spikes >= 1" in capsys.readouterr().out
     assert main(base + ["--out", str(tmp_path / "cal")]) == 0
     margin = load_checkpoint(tmp_path / "cal" / "checkpoint.pt").model_config["decision_margin"]
-    assert main(["evaluate", str(tmp_path / "cal" / "checkpoint.pt"), "--out", str(tmp_path / "e.json")]) == 0
+    assert main(["evaluate", str(tmp_path / "cal" / "checkpoint.pt"), "--json", str(tmp_path / "e.json")]) == 0
     assert f">= {margin} (margin chosen on the train split)" in capsys.readouterr().out
     assert json.loads((tmp_path / "e.json").read_text())["decision_margin"] == margin

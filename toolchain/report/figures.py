@@ -66,10 +66,12 @@ def accuracy_figure(run: RunData, out: Path, cite: Citations) -> str | None:
     acc, f1, auc = axes
     for k, split in enumerate(("test_in", "test_out", "test")):
         colour, marker = SPLIT_STYLE[split]
-        reports = [e.test if split == "test" else e.metrics.get(split, {}) for e in shown]
-        errors = np.array([_error(r, "accuracy", "accuracy_ci95") for r in reports]).T
-        acc.errorbar([_value(r, "accuracy") for r in reports], y + (1 - k) * 0.22, xerr=errors, fmt=marker,
-                     color=colour, ms=4, capsize=2, lw=1, label=split)
+        for j, e in enumerate(shown):          # hollow markers: the model did not learn
+            report = e.test if split == "test" else e.metrics.get(split, {})
+            low, high = _error(report, "accuracy", "accuracy_ci95")
+            acc.errorbar([_value(report, "accuracy")], [y[j] + (1 - k) * 0.22], xerr=[[low], [high]], fmt=marker,
+                         color=colour, mfc="white" if e.not_learned else colour, ms=4, capsize=2, lw=1,
+                         label=split if j == 0 else None)
     stop = next((e.always_stop for e in shown if e.always_stop is not None), None)
     if stop is not None:
         acc.axvline(stop, color="k", ls="--", lw=0.9, label=f"always stop ({stop:.3f})")
