@@ -33,7 +33,7 @@ def test_toy_target_is_found_through_the_entry_point(toy_installed, capsys):
     listing = capsys.readouterr().out
     assert "toy: Toy event chip" in listing and "unit (default): toy figures for tests" in listing
     assert "option --toy-report-fan-out" in listing and "invented figures" in listing
-    assert main(["targets", "--json"]) == 0
+    assert main(["targets", "--format", "json"]) == 0
     described = {t["name"]: t for t in json.loads(capsys.readouterr().out)["targets"]}
     assert described["toy"]["limits"] == {"neurons_per_core": 64, "cores_per_chip": 16, "max_chips": 1}
 

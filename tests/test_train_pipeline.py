@@ -256,7 +256,7 @@ def test_cli_train_then_evaluate(tiny_data, tmp_path, monkeypatch, capsys):
     assert (out / "checkpoint.pt").is_file()
     rc = main(["evaluate", str(out / "checkpoint.pt"), "--json", str(tmp_path / "eval.json")])
     printed = capsys.readouterr().out
-    assert rc == 0 and "test out-of-domain" in printed and "always stop" in printed
+    assert rc == 0 and "test_out" in printed and "always stop" in printed
     result = json.loads((tmp_path / "eval.json").read_text())
     assert result["metrics"]["test_in"]["samples"] == 6
 

@@ -9,9 +9,9 @@ from dvs_sim.atomic import atomic_write
 # The paper's colours: blue train, orange overall test, green in-domain, red out-of-domain.
 CURVES: tuple[tuple[str, str, str], ...] = (
     ("train", "train", "tab:blue"),
-    ("test", "test (in + out of domain)", "tab:orange"),
-    ("test_in", "test in-domain", "tab:green"),
-    ("test_out", "test out-of-domain", "tab:red"),
+    ("test", "test (test_in + test_out)", "tab:orange"),
+    ("test_in", "test_in (in-domain)", "tab:green"),
+    ("test_out", "test_out (held-out weather)", "tab:red"),
 )
 
 

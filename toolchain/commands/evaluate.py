@@ -7,8 +7,6 @@ import argparse
 from toolchain.commands.options import HelpFormatter, add_output_file, output_file, renamed
 
 SPLIT_ORDER = ("train", "test_in", "test_out", "test")
-SPLIT_TITLES = {"train": "train", "test_in": "test in-domain", "test_out": "test out-of-domain",
-                "test": "test (in + out)"}
 
 
 def register(subparsers) -> None:
@@ -39,7 +37,7 @@ def report_rows(metrics: dict) -> list[list[str]]:
             continue
         low, high = m["accuracy_ci95"]
         (tn, fp), (fn, tp) = m["confusion"]
-        rows.append([SPLIT_TITLES[split], m["samples"], f"{_fmt(m['accuracy'])} [{_fmt(low)}, {_fmt(high)}]",
+        rows.append([split, m["samples"], f"{_fmt(m['accuracy'])} [{_fmt(low)}, {_fmt(high)}]",
                      _fmt(m["f1"]), _fmt(m["auc"]), f"[[{tn} {fp}] [{fn} {tp}]]",
                      _fmt(m.get("always_stop_accuracy"))])
     return rows
@@ -48,6 +46,9 @@ def report_rows(metrics: dict) -> list[list[str]]:
 def print_report(metrics: dict, title: str, model_config: dict | None = None) -> None:
     """The metrics table, then the spiking decision rule when `model_config` carries one."""
     from tabulate import tabulate
+
+    from toolchain.metrics import did_not_learn
+
     print(title)
     print(tabulate(report_rows(metrics),
                    headers=["split", "n", "accuracy [95% CI]", "F1", "AUC", "confusion [[TN FP] [FN TP]]",
@@ -55,6 +56,9 @@ def print_report(metrics: dict, title: str, model_config: dict | None = None) ->
     rule = decision_line(model_config or {})
     if rule:
         print(rule)
+    verdict = did_not_learn(metrics["test"]) if "test" in metrics else None
+    if verdict:
+        print(f"did not learn: {verdict} (toolchain.metrics.did_not_learn)")
 
 
 def decision_line(model_config: dict) -> str | None:

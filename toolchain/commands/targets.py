@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from toolchain.commands.options import HelpFormatter
+from toolchain.commands.options import HelpFormatter, renamed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="List the hardware targets registered under the entry-point group snn_deploy.targets "
                     "(snn-deploy's own and any installed package's): each target's cost presets with their "
                     "sources, its chip limits, export options and the publications behind them.")
-    parser.add_argument("--json", action="store_true", help="print the same as JSON")
+    parser.add_argument("--format", choices=("text", "json"), default="text", help="print as text or as JSON")
+    renamed(parser, "--json", "--format json")
     parser.set_defaults(func=run)
 
 
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from hw_targets.registry import broken, targets
 
     descriptions = [target.describe() for target in targets().values()]
-    if args.json:
+    if args.format == "json":
         print(json.dumps({"targets": descriptions, "failed": broken()}, indent=2))
         return 0
     print("\n\n".join(describe_text(d) for d in descriptions))
