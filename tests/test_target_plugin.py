@@ -33,7 +33,7 @@ def test_toy_target_is_found_through_the_entry_point(toy_installed, capsys):
     listing = capsys.readouterr().out
     assert "toy: Toy event chip" in listing and "unit (default): toy figures for tests" in listing
     assert "option --toy-report-fan-out" in listing and "invented figures" in listing
-    assert main(["targets", "--json"]) == 0
+    assert main(["targets", "--format", "json"]) == 0
     described = {t["name"]: t for t in json.loads(capsys.readouterr().out)["targets"]}
     assert described["toy"]["limits"] == {"neurons_per_core": 64, "cores_per_chip": 16, "max_chips": 1}
 
@@ -59,7 +59,7 @@ def test_toy_target_runs_export_simulate_report(toy_installed, tmp_path, capsys)
     np.savez(tmp_path / "sp.npz", input=spikes, labels=np.arange(6) % 2)
     (run / "simulate").mkdir()
     out = run / "simulate" / "synthetic-toy-unit.json"
-    assert main(["simulate", str(export_dir), "--input", str(tmp_path / "sp.npz"), "--out", str(out)]) == 0
+    assert main(["simulate", str(export_dir), "--input", str(tmp_path / "sp.npz"), "--json", str(out)]) == 0
     rec = CounterRecord.read_json(out)
     assert rec.target == "toy" and rec.preset == "unit" and rec.samples == 6 and rec.metrics["input"]["samples"] == 6
     # the reference simulator's own spikes give the counts: input spikes x each input's fan-out
@@ -71,7 +71,11 @@ def test_toy_target_runs_export_simulate_report(toy_installed, tmp_path, capsys)
 
     assert main(["report", str(run), "--out", str(run / "report")]) == 0
     tables = {t["key"]: t for t in json.loads((run / "report" / "tables.json").read_text())}
-    assert ["toy", "unit", "yes", "toy figures for tests: 1 pJ per synaptic operation, 1 ms tick",
-            "snn-deploy targets"] in tables["targets"]["rows"]
-    energy_rows = [row for row in tables["energy"]["rows"] if row[0] == "toy"]
-    assert energy_rows and energy_rows[0][-1] == "simulate/synthetic-toy-unit.json"
+    row = next(r for r in tables["targets"]["rows"] if r[0] == "toy")
+    assert row[:4] == ["toy", "unit", "yes", "toy figures for tests: 1 pJ per synaptic operation, 1 ms tick"]
+    # a source that names no known publication is a numbered reference of its own
+    md = (run / "report" / "report.md").read_text()
+    assert f"{row[4].strip('[]')}. toy figures for tests: 1 pJ per synaptic operation" in md
+    energy = tables["energy"]
+    at = energy["sources"].index("simulate/synthetic-toy-unit.json")
+    assert energy["rows"][at][1] == "Toy (unit)"
