@@ -1,33 +1,56 @@
 """The deployable spiking models learn, with nothing but their registered training settings (issue 12).
 
-On the paper's real CARLA frames (shared/carla_seed, 60 samples), 20 epochs of each deployable spiking
-model must fit the training split and beat the always-stop rate on the held-out test splits. Before
-issue 12, snn-truenorth stayed at the always-stop rate (0.667) on this data at 60 and 100 epochs.
-The emulated-data cause of the collapse (neuron state carried from the first observation into the
-second) is pinned by tests/test_state_reset.py; the full-size results are in examples/results/.
+Before issue 12 both sat at the always-stop rate on emulated data (train ROC AUC 0.5-0.66), and
+snn-truenorth also on the paper's CARLA frames at 60 and 100 epochs. The emulated-data cause of
+the collapse (neuron state carried from the first observation into the second) is pinned by
+tests/test_state_reset.py; the full-size results are in examples/results/.
 """
 
 import pytest
 
 from dvs_sim import open_data
+from dvs_sim.generate import GeneratorConfig, generate_dataset
 from toolchain.models import training_defaults
 from toolchain.preprocess import data_config_for
 from toolchain.train import train_model
 
-
-@pytest.mark.parametrize("model_name, config", [
+MODELS = [
     ("snn-deployable", {"channels": 8, "hidden": 32, "vote_size": 4}),
     ("snn-truenorth", {"channels": 16, "vote_size": 4}),
-])
-def test_deployable_spiking_models_learn_the_carla_seed(tmp_path, model_name, config):
+]
+
+
+@pytest.fixture(scope="module")
+def generated_set(tmp_path_factory):
+    # The paper's sensor size, pooled by 4 as the demo does: a light is a few pixels either way,
+    # but rendering it at 256 x 144 and pooling by 2 loses most of its edge events.
+    path = tmp_path_factory.mktemp("learn") / "data.h5"
+    generate_dataset(path, GeneratorConfig(samples=160, seed=3, store_rgb=False), progress=False)
+    return path
+
+
+def train_metrics(model_name: str, config: dict, data_spec: str, epochs: int, out_dir) -> dict:
     from toolchain.checkpoint import load_checkpoint
 
-    data = open_data("carla-seed")
-    data_config = data_config_for(data, "carla-seed", model_name, downsample=4)
+    data = open_data(data_spec)
+    data_config = data_config_for(data, data_spec, model_name, downsample=4)
     own = training_defaults(model_name)
-    path = train_model(model_name, data, data_config, config, epochs=20, seed=0, out_dir=tmp_path, batch_size=16,
+    path = train_model(model_name, data, data_config, config, epochs=epochs, seed=0, out_dir=out_dir, batch_size=16,
                        lr=own["lr"], lr_schedule="cosine", progress=False, num_threads=1)
-    metrics = load_checkpoint(path).metrics
+    return load_checkpoint(path).metrics
+
+
+@pytest.mark.parametrize("model_name, config", MODELS)
+def test_deployable_spiking_models_fit_a_small_generated_set(generated_set, tmp_path, model_name, config):
+    train = train_metrics(model_name, config, str(generated_set), 40, tmp_path)["train"]
+    majority = max(train["always_stop_accuracy"], 1 - train["always_stop_accuracy"])
+    assert train["auc"] >= 0.85, train
+    assert train["accuracy"] >= majority + 0.1, train
+
+
+@pytest.mark.parametrize("model_name, config", MODELS)
+def test_deployable_spiking_models_learn_the_carla_seed(tmp_path, model_name, config):
+    metrics = train_metrics(model_name, config, "carla-seed", 20, tmp_path)
     train, test = metrics["train"], metrics["test"]
     assert train["auc"] >= 0.95, train
     assert test["auc"] >= 0.9, test
