@@ -312,3 +312,22 @@ def test_cli_decision_rule_is_saved_and_printed(tiny_data, tmp_path, monkeypatch
     assert main(["evaluate", str(tmp_path / "cal" / "checkpoint.pt"), "--json", str(tmp_path / "e.json")]) == 0
     assert f">= {margin} (margin chosen on the train split)" in capsys.readouterr().out
     assert json.loads((tmp_path / "e.json").read_text())["decision_margin"] == margin
+
+
+def test_curves_on_a_train_subset_leave_the_trained_model_unchanged(tiny_data, tmp_path, monkeypatch):
+    """Between epochs the curves score a fixed train subset; the checkpoint must be the one that
+    scoring the whole train split every epoch gives (BN statistics and margin do not feed training)."""
+    import toolchain.train as train_module
+
+    config = tiny_dvs_config(tiny_data, "snn-deployable", timesteps=4)
+    kwargs = dict(epochs=3, seed=5, batch_size=4, progress=False)
+    whole = load_checkpoint(train_model("snn-deployable", tiny_data, config, TINY_MODEL, out_dir=tmp_path / "a",
+                                        **kwargs))
+    monkeypatch.setattr(train_module, "CURVE_TRAIN_SAMPLES", 5)
+    subset = load_checkpoint(train_model("snn-deployable", tiny_data, config, TINY_MODEL, out_dir=tmp_path / "b",
+                                         **kwargs))
+    assert [h["train_scored"] for h in subset.history] == [5, 5, 16]
+    assert [h["train_scored"] for h in whole.history] == [16, 16, 16]
+    assert all(torch.equal(whole.state_dict[k], subset.state_dict[k]) for k in whole.state_dict)
+    assert whole.metrics == subset.metrics
+    assert whole.model_config["decision_margin"] == subset.model_config["decision_margin"]

@@ -144,6 +144,21 @@ def epoch_scores(model: torch.nn.Module, prepared: dict, batch_size: int,
     return accs, aucs
 
 
+CURVE_TRAIN_SAMPLES = 256
+
+
+def curve_splits(prepared: dict, train_samples: int | None = None) -> dict:
+    """The splits scored between a phase's epochs: every test sample, and `train_samples` evenly
+    spaced train samples (enough for the curve and the BN statistics; scoring the whole train split
+    every epoch cost as much as the training steps themselves)."""
+    train_samples = CURVE_TRAIN_SAMPLES if train_samples is None else train_samples
+    x, y = prepared["train"]
+    if len(y) <= train_samples:
+        return prepared
+    keep = np.linspace(0, len(y) - 1, train_samples).round().astype(np.int64)
+    return {**prepared, "train": (x[keep], y[keep])}
+
+
 class _Phase:
     """One training phase's fixed inputs; `run` trains `epochs` and appends to the history."""
 
@@ -156,7 +171,7 @@ class _Phase:
         total_steps = epochs * math.ceil(len(self.x_train) / self.batch_size)
         scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, total_steps)
                      if lr_schedule == "cosine" else None)
-        for _ in range(epochs):
+        for epoch in range(epochs):
             model.train()
             started = time.perf_counter()
             losses = []
@@ -176,11 +191,18 @@ class _Phase:
                 losses.append(float(batch_loss.detach()))
                 bar.update(1)
             train_seconds = time.perf_counter() - started
+            # Neither the BN running statistics nor the decision margin feed back into training (BN
+            # trains on batch statistics, the loss ignores the margin), so between a phase's epochs
+            # they are set from a fixed train subset for the curves; the last epoch sets them from
+            # the whole split, which is what the next phase and the checkpoint use.
+            last = epoch == epochs - 1
+            scored = self.prepared if last else self.curve_splits
             if precise_bn:
-                recompute_bn_statistics(model, self.x_train, self.eval_batch_size)
-            accs, aucs = epoch_scores(model, self.prepared, self.eval_batch_size, calibrate_decision=self.calibrating)
+                recompute_bn_statistics(model, scored["train"][0], self.eval_batch_size)
+            accs, aucs = epoch_scores(model, scored, self.eval_batch_size, calibrate_decision=self.calibrating)
             history.append({"epoch": len(history) + 1, "stage": stage, "loss": float(np.mean(losses)),
-                            "accuracy": accs, "auc": json_safe(aucs), "train_seconds_measured": train_seconds})
+                            "accuracy": accs, "auc": json_safe(aucs), "train_scored": int(len(scored["train"][1])),
+                            "train_seconds_measured": train_seconds})
             bar.set_postfix(epoch=len(history), loss=f"{np.mean(losses):.4f}", train=f"{accs['train']:.3f}",
                             test=f"{accs.get('test', float('nan')):.3f}")
 
@@ -244,7 +266,8 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     so that their output on the first training batch has std 1 (the threshold); see
     toolchain.models.snn.calibrate_input_scale.
     precise_bn: before each evaluation, set the BN running statistics to their exact values on the
-    (un-augmented) training inputs; see recompute_bn_statistics.
+    (un-augmented) training inputs (between a phase's epochs, on the subset of curve_splits); see
+    recompute_bn_statistics.
     decision: spiking models: "calibrated" chooses the decision margin on the train split after
     every epoch (toolchain.decision; the final one is saved in the model config and exported);
     "argmax" keeps margin 1, most spikes wins and a tie says stop.
@@ -290,6 +313,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
         calibrate_input_scale(model, torch.from_numpy(x_train[first]))
     augment_rng = torch.Generator().manual_seed(seed + 1)
     phase = _Phase(kind=kind, loss=loss, x_train=x_train, y_train=y_train, prepared=prepared,
+                   curve_splits=curve_splits(prepared),
                    batch_size=batch_size, eval_batch_size=eval_batch_size, order_rng=order_rng,
                    augment_rng=augment_rng if augment else None, augment_min_scale=augment_min_scale,
                    binary_input=data_config.get("encoding") == "binary",
