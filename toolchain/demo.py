@@ -9,7 +9,9 @@ is exported to and simulated under each of its presets.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -76,6 +78,46 @@ class DemoRun:
         self.manifest.write(self.out)
 
 
+    def steps_in_parallel(self, steps: list[tuple[str, list[str], list[Path]]], workers: int,
+                          seed: int | None = None) -> None:
+        """Run independent subcommands `workers` at a time, each in its own process (torch's seed and
+        thread count are per process), its output in logs/<name>.log; record each one."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        def one(step: tuple[str, list[str], list[Path]]) -> tuple[str, list[str], list[Path], float]:
+            name, argv, outputs = step
+            log = self.out / "logs" / f"{name}.log"
+            log.parent.mkdir(parents=True, exist_ok=True)
+            print(f"\n== {name}: snn-deploy {' '.join(argv)}  (log: {log.relative_to(self.out)})", flush=True)
+            started = time.perf_counter()
+            with open(log, "w") as handle:
+                code = subprocess.run([sys.executable, "-m", "toolchain", *argv], stdout=handle,
+                                      stderr=subprocess.STDOUT).returncode
+            seconds = time.perf_counter() - started
+            if code != 0:
+                tail = log.read_text().strip().splitlines()[-5:]
+                raise ToolchainError(f"demo step {name!r} failed (exit {code}): snn-deploy {' '.join(argv)}\n"
+                                     + "\n".join(tail))
+            print(f"   {name} done in {seconds:.0f} s", flush=True)
+            return name, argv, outputs, seconds
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            finished = list(pool.map(one, steps))
+        for name, argv, outputs, seconds in finished:
+            self.manifest.steps.append(Step(name=name, config={"argv": argv, "parallel_workers": workers}, seed=seed,
+                                            outputs=[str(p.relative_to(self.out)) for p in outputs],
+                                            seconds_measured=round(seconds, 3)))
+        self.manifest.write(self.out)
+
+
+def training_workers(models: int) -> tuple[int, int]:
+    """(processes, torch threads each) for training `models` models side by side: one process per
+    two cores' worth of work is slower than two single-threaded ones on the demo's small convs."""
+    cores = os.cpu_count() or 1
+    workers = max(1, min(models, cores))
+    return workers, max(1, cores // workers)
+
+
 def target_models() -> list[tuple[Target, str]]:
     """Each registered target and the model the demo trains for it: the target's own where the
     toolchain has it, else the deployable SNN."""
@@ -111,12 +153,15 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
 
     exported = target_models()
     models = list(dict.fromkeys([*MODELS, *(model for _, model in exported)]))
-    for model in models:
-        folder = out / "train" / model
-        run.step(f"train-{model}", ["train", "--model", model, "--data", data, "--out", str(folder),
-                                    "--seed", str(c.seed), "--hidden", str(c.hidden),
-                                    "--downsample", str(c.downsample), *_train_options(model, c)],
-                 [folder / "checkpoint.pt", folder / "metrics.json"], seed=c.seed)
+    workers, threads = training_workers(len(models))
+    # the longest first, so the short ones fill in beside it
+    models.sort(key=lambda m: -int(_train_options(m, c)[1]) - int(m.startswith("snn")) * 100)
+    run.steps_in_parallel([(f"train-{model}", ["train", "--model", model, "--data", data,
+                                               "--out", str(out / "train" / model), "--seed", str(c.seed),
+                                               "--hidden", str(c.hidden), "--downsample", str(c.downsample),
+                                               "--threads", str(threads), *_train_options(model, c)],
+                            [out / "train" / model / "checkpoint.pt", out / "train" / model / "metrics.json"])
+                           for model in models], workers=workers, seed=c.seed)
 
     sim_limit = ["--limit", str(c.simulate_samples)] if c.simulate_samples else []
     for target, model in exported:
