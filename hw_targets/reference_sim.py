@@ -25,7 +25,8 @@ the spike condition (`>=` or `>`), the reset, and the meaning of parameters:
   factor dt (decay dt^2 / tau). Spike when v > v_th, reset to v_reset.
 - "sinabs": time constants are in steps (dt ignored), v' = exp(-1/tau) v + r I for LIF and
   v' = v + r I for IF; multi-spike output floor(v / v_threshold) for v > 0 and reset by
-  subtracting spikes * v_threshold (Sinabs' MultiSpike + MembraneSubtract).
+  subtracting spikes * v_threshold (Sinabs' MultiSpike + MembraneSubtract); after the reset v is
+  kept >= -v_threshold for IF, the min_v_mem that sinabs.from_nir (Sinabs 3.x) gives every IAF layer.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ class Semantics:
     multi_spike: bool     # emit floor(v / threshold) spikes per step
     dt_scale: str         # "dt" (tau in seconds) | "dt2" (Norse's tau = dt * tau_mem) | "steps"
     description: str
+    v_floor: bool = False  # IF only: after the reset, v is kept >= -v_threshold (Sinabs' min_v_mem)
 
 
 SEMANTICS: dict[str, Semantics] = {
@@ -67,7 +69,7 @@ SEMANTICS: dict[str, Semantics] = {
                        "(Norse 1.1.0 writes tau = dt * tau_mem); spike v > v_th; reset to v_reset"),
     "sinabs": Semantics("sinabs", "exp_steps", False, "subtract", True, "steps",
                         "Sinabs IAF/LIF: tau in steps, v = exp(-1/tau) v + r I; multi-spike "
-                        "floor(v / v_th); reset by subtraction"),
+                        "floor(v / v_th); reset by subtraction; IF v kept >= -v_th", v_floor=True),
 }
 
 # graph.metadata["source_framework"] -> profile
@@ -312,7 +314,8 @@ def _leak(v: np.ndarray, i_in: np.ndarray, tau: np.ndarray, r: np.ndarray, v_lea
     return v + a * ((r.astype(np.float32) * i_in + v_leak) - v)
 
 
-def _fire(h: np.ndarray, v_th: np.ndarray, v_reset: np.ndarray, profile: Semantics) -> tuple[np.ndarray, np.ndarray]:
+def _fire(h: np.ndarray, v_th: np.ndarray, v_reset: np.ndarray, profile: Semantics,
+          floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
     if profile.multi_spike:
         spikes = np.where(h > 0, np.trunc(h / v_th), 0).astype(np.float32)
         spikes = np.maximum(spikes, 0)
@@ -322,6 +325,10 @@ def _fire(h: np.ndarray, v_th: np.ndarray, v_reset: np.ndarray, profile: Semanti
         v = h - spikes * v_th
     else:
         v = np.where(spikes > 0, v_reset, h).astype(np.float32)
+    if floor:
+        # sinabs.from_nir (3.1.3, sinabs/nir.py) builds every IF as IAFSqueeze(min_v_mem=-v_threshold), and
+        # Sinabs clamps after the reset (layers/functional/lif.py); its LIF gets min_v_mem=None
+        v = np.maximum(v, -v_th)
     return spikes, v
 
 
@@ -350,7 +357,7 @@ def _neuron(node: nir.NIRNode, kind: str, x: np.ndarray, profile: Semantics, dt:
             h = integrate(v, x[t])
             if spiking:
                 membrane[t] = h
-                out[t], v = _fire(h, v_th, v_reset, profile)
+                out[t], v = _fire(h, v_th, v_reset, profile, floor=profile.v_floor and kind == "IF")
             else:
                 out[t] = v = h
         return out, membrane

@@ -81,3 +81,33 @@ def test_sinabs_multi_spike_output_is_reproduced():
     assert data["output"].max() > 1, "fixture exercises several spikes per step"
     summary = graph_summary(graph)
     assert summary["node_types"].get("IF", 0) == 2 and summary["node_types"].get("SumPool2d", 0) == 1
+
+
+SINABS_LAYERED = sorted(stem for stem in CASES if stem.startswith("sinabs_"))
+
+
+@pytest.mark.parametrize("stem", SINABS_LAYERED)
+def test_sinabs_profile_matches_every_layer_of_sinabs(stem):
+    """Spike for spike in each IF/LIF layer of Sinabs' own run of the file (sinabs.nir.from_nir)."""
+    graph, data = load_case(stem)
+    result = simulate(graph, data["input"], semantics="sinabs", record=True)
+    for layer in data["layers"]:
+        expected = data[f"layer_{layer}"]
+        assert expected.sum() > 0
+        assert int((result.records[str(layer)] != expected).sum()) == 0, f"layer {layer}"
+
+
+def test_sinabs_membrane_floor_changes_spikes_where_currents_are_negative():
+    """sinabs_pool's IF currents drive v below -v_th: without from_nir's floor (min_v_mem = -v_th) the
+    same graph fires differently, so the profile's floor is what makes it match."""
+    import dataclasses
+
+    from hw_targets import reference_sim
+
+    graph, data = load_case("sinabs_pool")
+    assert graph_summary(graph)["node_types"].get("SumPool2d", 0) == 1
+    unfloored = dataclasses.replace(SEMANTICS["sinabs"], v_floor=False)
+    out, _ = reference_sim.run_node(graph.nodes["1"], reference_sim.run_node(
+        graph.nodes["0"], data["input"], unfloored, 1.0)[0], unfloored, 1.0)
+    assert int((out != data["layer_1"]).sum()) > 0
+    assert int((data["output_model"] != data["output"]).sum()) > 0, "the exported model had no floor"
