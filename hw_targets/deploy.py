@@ -19,6 +19,7 @@ from hw_targets import nir_io
 from hw_targets.deployment import EXPORT_FILE, GRAPH_FILE, GRAPH_ONLY, SUMMARY_FILE, Deployment
 from hw_targets.errors import TargetError
 from hw_targets.registry import get_target
+from hw_targets.semantics import chip_changes
 from hw_targets.target import Target
 
 
@@ -43,8 +44,9 @@ def export_graph(graph: nir.NIRGraph | str | Path, target: str, out_dir: str | P
     nir_io.save_graph(graph, out_dir / GRAPH_FILE)
     target_summary = handler.export(graph, out_dir, deployment) if handler else {}
     written = {p.name for p in out_dir.iterdir() if not p.name.startswith(".")}
+    changes = tuple(chip_changes(graph)) if handler else ()
     deployment = replace(deployment, files=tuple(sorted(written | {EXPORT_FILE, SUMMARY_FILE})),
-                         target_summary=target_summary)
+                         target_summary=target_summary, changes=changes)
     deployment.write(out_dir)
     write_text(out_dir / SUMMARY_FILE, summary_text(deployment))
     return deployment
@@ -75,8 +77,10 @@ def summary_text(deployment: Deployment) -> str:
              n["parameters"]] for n in summary["nodes"]]
     head = [f"target: {deployment.target}", f"source: {deployment.source}",
             f"model: {deployment.model_name or 'unknown'}", f"dt: {deployment.dt} s per step",
+            f"semantics: {deployment.semantics or 'nir'}",
             f"timesteps: {deployment.timesteps}", f"vote_size: {deployment.vote_size}",
             f"nodes: {summary['n_nodes']}, edges: {summary['n_edges']}, parameters: {summary['parameters']}, "
             f"neurons: {summary['neurons']}"]
+    head += [f"changed on the chip: {change}" for change in deployment.changes]
     table = tabulate(rows, headers=["node", "type", "input", "output", "parameters"])
     return "\n".join(head) + "\n\n" + table + "\n"

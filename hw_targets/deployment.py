@@ -35,6 +35,7 @@ class Deployment:
     source: str
     model_name: str | None = None
     dt: float | None = None
+    semantics: str | None = None                  # the source framework's neuron semantics (reference_sim)
     timesteps: int | None = None
     input_shape: tuple[int, ...] | None = None    # per sample, without [T, N]
     output_size: int | None = None
@@ -50,6 +51,7 @@ class Deployment:
     summary: dict = field(default_factory=dict)   # the graph's nodes, shapes and parameter counts
     files: tuple[str, ...] = ()
     target_summary: dict = field(default_factory=dict)
+    changes: tuple[str, ...] = ()                 # what the target could not keep of the source's semantics
 
     @classmethod
     def from_graph(cls, graph: nir.NIRGraph, target: str, source: str, data_config: dict | None = None,
@@ -63,6 +65,7 @@ class Deployment:
                               f"Output nodes; a deployment needs one of each")
         deployment = cls(
             target=target, source=str(source), model_name=meta.get("model_name"), dt=meta.get("dt"),
+            semantics=meta.get("semantics"),
             timesteps=meta.get("timesteps"), input_shape=tuple(summary["input_shapes"][0]),
             output_size=math.prod(summary["output_shapes"][0]),
             vote_size=int(meta.get("vote_size") or 1), n_classes=meta.get("n_classes"),
@@ -113,6 +116,7 @@ class Deployment:
         if values.get("input_shape") is not None:
             values["input_shape"] = tuple(int(v) for v in values["input_shape"])
         values["files"] = tuple(values.get("files") or ())
+        values["changes"] = tuple(values.get("changes") or ())
         try:
             return cls(**values).checked()
         except TypeError as exc:

@@ -143,8 +143,29 @@ def test_lif_with_decay_and_pooling_are_refused_by_name():
                                         padding=np.array([0, 0]))
     graph.edges = [e for e in graph.edges if e != ("lif0", "output")] + [("lif0", "pool"), ("pool", "output")]
     graph.nodes["output"] = nir.Output(output_type=np.array([4, 3, 3]))
-    with pytest.raises(TargetError, match=r"node 'pool' \(SumPool2d\) cannot run on TrueNorth"):
+    with pytest.raises(TargetError, match=r"node 'pool' \(SumPool2d\) is followed by 'output' \(Output\), "
+                                          r"not by a synapse"):
         quantize_graph(graph)
+
+
+@pytest.mark.parametrize("stem", ["sinabs_pool", "sinabs_conv", "snntorch_conv"])
+def test_pools_fold_exactly_into_the_next_synapse(stem):
+    """W pool(s) = W' s: the folded graph gives the same float spikes as the graph with the pool."""
+    from pathlib import Path
+
+    from hw_targets.blocks import fold_pools
+    from hw_targets.nir_io import graph_summary, load_graph
+    from hw_targets.reference_sim import simulate
+
+    fixtures = Path(__file__).resolve().parent / "fixtures" / "nir"
+    graph, data = load_graph(fixtures / f"{stem}.nir"), np.load(fixtures / f"{stem}.npz")
+    folded = fold_pools(graph, "TrueNorth")
+    types = graph_summary(folded)["node_types"]
+    assert "SumPool2d" not in types and "AvgPool2d" not in types
+    semantics, dt = str(data["semantics"]), float(data["dt"])
+    before = simulate(graph, data["input"], semantics=semantics, dt=dt).output
+    after = simulate(folded, data["input"], semantics=semantics, dt=dt).output
+    assert np.abs(before - after).max() == 0
 
 
 def test_non_ternary_weights_are_ternarised_and_reported():

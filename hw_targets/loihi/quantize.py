@@ -36,11 +36,12 @@ import numpy as np
 
 import nir
 from hw_targets import nir_io
-from hw_targets.blocks import Block, synapse_neuron_blocks
+from hw_targets.blocks import Block, foldable_pool, synapse_neuron_blocks
 from hw_targets.errors import TargetError
 from hw_targets.geometry import int_tuple
 from hw_targets.loihi.chip import DEFAULT_CHIP, LoihiChip
 from hw_targets.loihi.layers import QLayer, QNetwork
+from hw_targets.semantics import chip_form
 
 NEURON_TYPES = ("LIF", "CubaLIF", "IF")
 POOL_TYPES = ("SumPool2d", "AvgPool2d")
@@ -133,6 +134,7 @@ def _fold_pool_into_dense(weight, pooled_shape, full_shape):
 
 def float_layers(graph: nir.NIRGraph) -> tuple[list[FloatLayer], tuple[int, ...], dict]:
     """The graph's synapse+neuron blocks in float; TargetError naming a node the chip cannot run."""
+    graph = chip_form(graph)    # the source framework's per-step decay and gain, read as Euler below
     chain = synapse_neuron_blocks(graph, "Loihi", NEURON_TYPES, between=POOL_TYPES + ("Flatten",))
     if "dt" not in chain.metadata:
         raise TargetError("graph metadata has no 'dt': the Loihi decays du/dv need the step length")
@@ -148,16 +150,8 @@ def _block(shapes: dict, block: Block, dt: float) -> FloatLayer:
     pools = []
     for name, node in pending:
         if type(node).__name__ in POOL_TYPES:
-            k, s, p = (int_tuple(node.kernel_size, 2), int_tuple(node.stride, 2), int_tuple(node.padding, 2))
             in_shape = shapes[name][0]
-            if k != s or p != (0, 0):
-                raise TargetError(f"node {name!r}: only pools with kernel == stride and no padding fold "
-                                  f"into the next layer (netx has no pool layer); got kernel {k}, stride {s}, "
-                                  f"padding {p}")
-            if in_shape[1] % k[0] or in_shape[2] % k[1]:
-                raise TargetError(f"node {name!r}: input {list(in_shape)} is not divisible by the pool "
-                                  f"kernel {k}; crop before pooling")
-            scale = 1.0 if type(node).__name__ == "SumPool2d" else 1.0 / (k[0] * k[1])
+            k, scale = foldable_pool(name, node, in_shape, "Loihi (netx has no pool layer)")
             pools.append((name, k, scale, in_shape))
     block_in = shapes[block.input_node][0]
     out_shape = tuple(shapes[syn_name][1])

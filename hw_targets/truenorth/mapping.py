@@ -204,10 +204,14 @@ def _check_fan_in(layer: QLayer, chip: TrueNorthChip) -> None:
         geo = layer.geometry
         what = (f"Conv2d {layer.input_shape[0]}->{layer.output_shape[0]} {geo['kernel'][0]}x{geo['kernel'][1]} "
                 f"groups {geo['groups']}" if layer.kind == "conv" else f"dense {layer.n_in}->{layer.n_out}")
+        folded = layer.info.get("folded_pool")
+        fix = (f"; it holds {folded} folded in, which multiplies its fan-in by the pool window: use a "
+               f"stride-2 convolution instead of the pool, or fewer channels before it" if folded else
+               "; use grouped convolutions (snn-truenorth)")
         raise TargetError(
             f"layer {layer.name!r} ({what}): fan-in {fan} inputs per neuron exceeds the TrueNorth limit of "
             f"{limit} ({chip.axons_per_core} axons per core, {chip.axons_per_input} per input for ternary "
-            f"+/- weights{bias}; no partial sums across cores); use grouped convolutions (snn-truenorth)")
+            f"+/- weights{bias}; no partial sums across cores){fix}")
 
 
 def _copies_for(next_use: sp.csr_matrix, chip: TrueNorthChip, layer: QLayer, nxt: QLayer) -> np.ndarray:

@@ -37,11 +37,12 @@ import scipy.sparse as sp
 
 import nir
 from hw_targets import nir_io
-from hw_targets.blocks import Block, synapse_neuron_blocks
+from hw_targets.blocks import Block, fold_pools, synapse_neuron_blocks
 from hw_targets.errors import TargetError
 from hw_targets.geometry import conv_synapses, int_tuple
 from hw_targets.truenorth.chip import DEFAULT_CHIP, TrueNorthChip
 from hw_targets.truenorth.layers import QLayer, QNetwork
+from hw_targets.semantics import chip_form
 from hw_targets.truenorth.neuron import RESET_NORMAL, NeuronParams
 
 NEURON_TYPES = ("IF", "LIF")
@@ -222,6 +223,9 @@ def _layer(block: Block, shapes: dict, dt: float, chip: TrueNorthChip, memoryles
     in_shape = tuple(shapes[syn_name][0])
     synapses = _ternary_synapses(syn_name, syn, in_shape)
     k, bias, params, info = _integer_neurons(neuron_name, neuron, synapses, dt, chip, memoryless)
+    folded = (getattr(syn, "metadata", None) or {}).get("folded_pool")
+    if folded:
+        info["folded_pool"] = folded
     return QLayer(name=syn_name, neuron_name=neuron_name, kind=synapses.kind, input_shape=in_shape,
                   output_shape=synapses.output_shape, signs=synapses.signs, weight=k, bias=bias, params=params,
                   geometry=synapses.geometry, info=info)
@@ -229,6 +233,8 @@ def _layer(block: Block, shapes: dict, dt: float, chip: TrueNorthChip, memoryles
 
 def quantize_graph(graph: nir.NIRGraph, chip: TrueNorthChip = DEFAULT_CHIP) -> QNetwork:
     """The integer network of a feed-forward NIR chain Input -> [syn -> neuron]... -> Output."""
+    graph = chip_form(graph)    # the source framework's per-step decay and gain, read as Euler below
+    graph = fold_pools(graph, "TrueNorth")
     chain = synapse_neuron_blocks(graph, "TrueNorth", NEURON_TYPES, between=("Flatten",), hints=POOL_HINTS)
     interval = nir_io.reset_interval_of(chain.metadata)
     if interval > 1:

@@ -34,7 +34,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="export directory to create")
     p.add_argument("--force", action="store_true", help="replace an existing --out directory")
     p.add_argument("--dt", type=float, default=None,
-                   help="seconds per timestep written into the NIR graph (checkpoints only; default 1e-3)")
+                   help="seconds per timestep: for a checkpoint, written into its NIR graph (default 1e-3); for a "
+                        ".nir file that states none, stated for it (one that states a different dt is refused)")
+    add_semantics_argument(p)
     p.add_argument("--chips", type=int, default=None,
                    help="chips the target may use (default: the chip description's); a network that needs more "
                         "is an error")
@@ -54,19 +56,29 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def resolve_source(source: str | Path, dt: float | None = None):
-    """(graph, data_config or None) from a checkpoint or a .nir file."""
+def add_semantics_argument(p: argparse.ArgumentParser) -> None:
+    from hw_targets.reference_sim import SEMANTICS
+
+    p.add_argument("--semantics", choices=list(SEMANTICS), default=None,
+                   help="the source framework's neuron semantics (docs/nir.md), for a graph that states none "
+                        "(default nir; a checkpoint's graph states spikingjelly; a contradiction is refused)")
+
+
+def resolve_source(source: str | Path, dt: float | None = None, semantics: str | None = None):
+    """(graph, data_config or None) from a checkpoint or a .nir file, with dt and semantics stated
+    (hw_targets.semantics.with_run_options)."""
     from hw_targets.nir_io import load_graph
+    from hw_targets.semantics import with_run_options
 
     path = Path(source)
     if not path.exists():
         raise ToolchainError(f"{path} does not exist")
     if path.suffix.lower() == ".nir" or _is_hdf5(path):
-        if dt is not None:
-            raise ToolchainError("--dt applies to checkpoints; a .nir file states its own dt")
-        return load_graph(path, isolate=True), None  # a file from elsewhere must not crash the CLI
+        graph = load_graph(path, isolate=True)  # a file from elsewhere must not crash the CLI
+        return with_run_options(graph, dt, semantics, where=str(path)), None
     from toolchain.nir_export import DEFAULT_DT, export_checkpoint
-    return export_checkpoint(path, dt=DEFAULT_DT if dt is None else dt)
+    graph, data_config = export_checkpoint(path, dt=DEFAULT_DT if dt is None else dt)
+    return with_run_options(graph, None, semantics, where=str(path)), data_config
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -78,7 +90,7 @@ def _is_hdf5(path: Path) -> bool:
 
 
 def export(source: str | Path, target: str, out: str | Path, force: bool = False, dt: float | None = None,
-           chips: int | None = None, options: dict | None = None):
+           chips: int | None = None, options: dict | None = None, semantics: str | None = None):
     """Build the export directory `out`; return its deployment record (hw_targets.deployment)."""
     from hw_targets.deploy import export_graph
     from hw_targets.deployment import GRAPH_ONLY
@@ -91,7 +103,7 @@ def export(source: str | Path, target: str, out: str | Path, force: bool = False
     check_target(out, force)                     # fail before any work
     if target != GRAPH_ONLY:
         get_target(target)                       # an unknown target, before the graph is built
-    graph, data_config = resolve_source(source, dt)
+    graph, data_config = resolve_source(source, dt, semantics)
     with atomic_directory(out, force) as tmp:
         return export_graph(graph, target, tmp, source=str(source), data_config=data_config, chips=chips,
                             options=options)
@@ -102,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     options = {key[len("option_"):]: value for key, value in vars(args).items() if key.startswith("option_")}
     deployment = export(args.source, args.target, args.out, force=args.force, dt=args.dt, chips=args.chips,
-                        options=options)
+                        options=options, semantics=args.semantics)
     print(summary_text(deployment), end="")
     brief = {k: v for k, v in deployment.target_summary.items() if isinstance(v, (str, int, float, bool))}
     if brief:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from toolchain.commands.export import add_semantics_argument
 from toolchain.errors import ToolchainError
 from toolchain.executor import add_executor_arguments, executor_from_args
 
@@ -49,6 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--chunk-samples", type=int, default=DEFAULT_CHUNK_SAMPLES,
                    help="samples per task: chunks are simulated apart (in parallel with --workers or "
                         "--executor ray) and merged into the record one run would give")
+    p.add_argument("--dt", type=float, default=None,
+                   help="seconds per timestep, checked against the export's (a contradiction is refused)")
+    add_semantics_argument(p)
     add_executor_arguments(p, workers_default="1")
     p.set_defaults(func=run)
 
@@ -143,8 +147,12 @@ def run(args: argparse.Namespace) -> int:
     from hw_targets.registry import open_export
     from hw_targets.simulate import simulate
 
+    from hw_targets.semantics import check_recorded
+
     source = Path(args.source)
     target, deployment = open_export(source)
+    check_recorded(str(source), deployment.dt, deployment.semantics, args.dt, args.semantics)
+    print(f"{source}: dt {deployment.dt or args.dt} s per step, semantics {deployment.semantics or args.semantics or 'nir'}")
     sets = input_sets(args, deployment.data_config)
     with executor_from_args(args, default_workers=1) as executor:
         def map_chunks(task, chunks):

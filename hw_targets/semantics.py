@@ -1,0 +1,133 @@
+"""What a foreign graph leaves unsaid, and how the chips read a graph under its source's semantics.
+
+Norse, Sinabs and snnTorch write no `dt` and no `semantics` into their NIR files (docs/nir.md), so
+`with_run_options` lets the user state them (`--dt`, `--semantics`) and refuses a value that
+contradicts what the file states, naming both. The result is written into the graph's metadata,
+so graph.nir and export.json carry it.
+
+The targets' quantizers read a neuron in NIR's forward-Euler form (per step: decay dt/tau, input
+gain dt r/tau; IF: gain dt r). `chip_form` rewrites each neuron node so that this reading gives the
+source framework's own per-step decay and gain (the same ones `hw_targets.reference_sim` steps), and
+lists what a single-spike, reset-to-zero chip cannot reproduce of that framework.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+import nir
+from hw_targets.errors import NirGraphError
+from hw_targets.nir_io import graph_metadata
+from hw_targets.reference_sim import SEMANTICS, graph_dt, select_semantics
+
+DEFAULT_SEMANTICS = "nir"          # the issue's default for a graph that states none (NIR's equations)
+_DT_RTOL = 1e-9                    # a dt read back from float32 metadata is still the same dt
+
+
+def stated_semantics(graph: nir.NIRGraph) -> str | None:
+    """The semantics a graph states (metadata `semantics`, else that of `source_framework`), or None."""
+    metadata = graph_metadata(graph)
+    if not (metadata.get("semantics") or metadata.get("source_framework")):
+        return None
+    return select_semantics(graph).name
+
+
+def with_run_options(graph: nir.NIRGraph, dt: float | None = None, semantics: str | None = None,
+                     where: str = "graph") -> nir.NIRGraph:
+    """`graph` with `dt` (seconds per step) and `semantics` in its metadata.
+
+    A value the graph already states is kept; an argument that contradicts it is a NirGraphError
+    naming both. A graph that states no dt needs one, except under a profile whose time constants
+    count steps (Sinabs), which gets dt = 1 step.
+    """
+    metadata = dict(graph.metadata) if isinstance(graph.metadata, dict) else {}
+    plain = graph_metadata(graph)
+    if semantics is not None and semantics not in SEMANTICS:
+        raise NirGraphError(f"--semantics {semantics!r} is not one of {', '.join(SEMANTICS)}")
+    stated = stated_semantics(graph)
+    if semantics is not None and stated is not None and semantics != stated:
+        raise NirGraphError(f"{where} states semantics {stated!r}, --semantics says {semantics!r}; "
+                            f"drop --semantics or pass --semantics {stated}")
+    name = stated or semantics or DEFAULT_SEMANTICS
+    given = None if dt is None else graph_dt(graph, dt)
+    if plain.get("dt") is not None:
+        own = graph_dt(graph)
+        if given is not None and not math.isclose(own, given, rel_tol=_DT_RTOL):
+            raise NirGraphError(f"{where} states dt = {own:g} s per step, --dt says {given:g} s; "
+                                f"drop --dt or pass --dt {own:g}")
+        given = own
+    if given is None:
+        if SEMANTICS[name].dt_scale != "steps":
+            raise NirGraphError(f"{where} states no dt (seconds per step) and the {name!r} semantics need one; "
+                                f"pass --dt SECONDS (e.g. --dt 1e-3)")
+        given = 1.0                # Sinabs counts time constants in steps: dt is one step
+    metadata.update(dt=float(given), semantics=name)
+    out = nir.NIRGraph(nodes=dict(graph.nodes), edges=list(graph.edges), metadata=metadata)
+    return out
+
+
+def chip_form(graph: nir.NIRGraph) -> nir.NIRGraph:
+    """`graph` with every neuron node restated so that forward Euler at metadata `dt` gives the
+    per-step decay and input gain of the graph's semantics profile (identity for nir, spikingjelly
+    and snntorch, whose steps already are Euler's)."""
+    profile = select_semantics(graph)
+    if profile.dt_scale == "dt":
+        return graph
+    dt = float(graph_metadata(graph).get("dt") or 1.0)
+    nodes = dict(graph.nodes)
+    for name, node in graph.nodes.items():
+        nodes[name] = _restated(node, profile.dt_scale, profile.leak_form, dt)
+    return nir.NIRGraph(nodes=nodes, edges=list(graph.edges), metadata=dict(graph.metadata))
+
+
+def _restated(node: nir.NIRNode, dt_scale: str, leak_form: str, dt: float) -> nir.NIRNode:
+    f64 = lambda a: np.asarray(a, np.float64)  # noqa: E731
+    if isinstance(node, nir.IF) and dt_scale == "steps":
+        return dataclasses.replace(node, r=f64(node.r) / dt)            # gain r per step
+    if isinstance(node, nir.LIF):
+        tau = f64(node.tau)
+        if dt_scale == "dt2":                                            # Norse: per-step ratio dt^2 / tau
+            return dataclasses.replace(node, tau=tau / dt)
+        if dt_scale == "steps":
+            ratio = -np.expm1(-1.0 / tau) if leak_form == "exp_steps" else 1.0 / tau
+            # v' = (1 - ratio) v + r I: Euler's gain ratio r' must be r
+            return dataclasses.replace(node, tau=dt / ratio, r=f64(node.r) / ratio)
+    if isinstance(node, nir.CubaLIF) and dt_scale in ("dt2", "steps"):
+        factor = dt if dt_scale == "dt2" else 1.0 / dt
+        return dataclasses.replace(node, tau_mem=f64(node.tau_mem) / factor, tau_syn=f64(node.tau_syn) / factor)
+    return node
+
+
+def chip_changes(graph: nir.NIRGraph) -> list[str]:
+    """What a single-spike chip that resets to v_reset changes of the graph's semantics (one line each)."""
+    profile = select_semantics(graph)
+    kinds = sorted({type(n).__name__ for n in graph.nodes.values()} & {"IF", "LIF", "CubaLIF"})
+    if not kinds:
+        return []
+    changes = []
+    if profile.multi_spike:
+        changes.append(f"{profile.name} {'/'.join(kinds)} emit floor(v / v_th) spikes per step; the chip emits one "
+                       f"spike at most")
+    if profile.reset == "subtract":
+        changes.append(f"{profile.name} resets by subtracting the threshold; the chip resets v to v_reset")
+    if profile.v_floor and "IF" in kinds:
+        changes.append(f"{profile.name} keeps v >= -v_th (membrane floor); the chip's v has no such floor")
+    return changes
+
+
+def check_recorded(where: str, recorded_dt: float | None, recorded_semantics: str | None,
+                   dt: float | None = None, semantics: str | None = None) -> None:
+    """Refuse a --dt or --semantics that contradicts what an export recorded (NirGraphError naming both);
+    an export that recorded none takes them as they are."""
+    if semantics is not None and semantics not in SEMANTICS:
+        raise NirGraphError(f"--semantics {semantics!r} is not one of {', '.join(SEMANTICS)}")
+    if semantics is not None and recorded_semantics is not None and semantics != recorded_semantics:
+        raise NirGraphError(f"{where} was exported with semantics {recorded_semantics!r}, --semantics says "
+                            f"{semantics!r}; export again with --semantics {semantics} to change it")
+    if dt is not None and recorded_dt is not None and not math.isclose(float(dt), float(recorded_dt),
+                                                                       rel_tol=_DT_RTOL):
+        raise NirGraphError(f"{where} was exported with dt = {float(recorded_dt):g} s per step, --dt says "
+                            f"{float(dt):g} s; export again with --dt {float(dt):g} to change it")
