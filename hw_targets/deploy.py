@@ -16,7 +16,7 @@ from tabulate import tabulate
 import nir
 from dvs_sim.atomic import write_text
 from hw_targets import nir_io
-from hw_targets.deployment import EXPORT_FILE, GRAPH_FILE, GRAPH_ONLY, SUMMARY_FILE, Deployment
+from hw_targets.deployment import EXPORT_FILE, GRAPH_FILE, GRAPH_ONLY, SUMMARY_FILE, Deployment, file_hash
 from hw_targets.errors import TargetError
 from hw_targets.registry import get_target
 from hw_targets.semantics import chip_changes
@@ -47,8 +47,11 @@ def export_graph(graph: nir.NIRGraph | str | Path, target: str, out_dir: str | P
     changes = tuple(chip_changes(graph)) if handler else ()
     deployment = replace(deployment, files=tuple(sorted(written | {EXPORT_FILE, SUMMARY_FILE})),
                          target_summary=target_summary, changes=changes)
-    deployment.write(out_dir)
     write_text(out_dir / SUMMARY_FILE, summary_text(deployment))
+    # every file but the record itself, so that damage anywhere is found on loading (verify_files)
+    hashes = {name: file_hash(out_dir / name) for name in sorted(written | {SUMMARY_FILE})}
+    deployment = replace(deployment, hashes=hashes)
+    deployment.write(out_dir)
     return deployment
 
 

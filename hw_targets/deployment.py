@@ -9,12 +9,14 @@ size, classes and decision margin) next to where the model came from and how it 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import nir
-from dvs_sim.atomic import write_json
+from dvs_sim.atomic import json_ready, write_json
 from hw_targets import nir_io
 from hw_targets.errors import TargetError
 from hw_targets.files import read_json_object
@@ -25,6 +27,7 @@ EXPORT_FILE = "export.json"
 GRAPH_FILE = "graph.nir"
 SUMMARY_FILE = "summary.txt"
 GRAPH_ONLY = "nir"               # the target name of an export that holds the graph alone
+RECORD_HASH = "record_sha256"    # export.json's hash of its own other fields
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,8 @@ class Deployment:
     files: tuple[str, ...] = ()
     target_summary: dict = field(default_factory=dict)
     changes: tuple[str, ...] = ()                 # what the target could not keep of the source's semantics
+    hashes: dict = field(default_factory=dict)    # file name -> sha256 at export (checked by verify_files)
+    record_hashed: bool = field(default=False, compare=False, repr=False)  # read with a matching record hash
 
     @classmethod
     def from_graph(cls, graph: nir.NIRGraph, target: str, source: str, data_config: dict | None = None,
@@ -101,7 +106,9 @@ class Deployment:
         return n_classes
 
     def to_dict(self) -> dict:
-        return {"format": FORMAT, **asdict(self)}
+        record = json_ready({"format": FORMAT, **asdict(self)})
+        record.pop("record_hashed")
+        return {**record, RECORD_HASH: record_hash(record)}
 
     def write(self, export_dir: Path) -> Path:
         return write_json(Path(export_dir) / EXPORT_FILE, self.to_dict())
@@ -123,8 +130,42 @@ class Deployment:
             raise TargetError(f"{where}: malformed export record ({exc})") from None
 
 
+def record_hash(record: dict) -> str:
+    """sha256 of a record's canonical JSON (sorted keys, no spaces), its own hash left out."""
+    body = {k: v for k, v in record.items() if k != RECORD_HASH}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def read_deployment(export_dir: str | Path) -> Deployment:
-    """The deployment record of an export directory; TargetError naming the file if it is missing or bad."""
+    """The deployment record of an export directory; TargetError naming the file if it is missing, bad,
+    or not what was written (its content hash)."""
     path = Path(export_dir) / EXPORT_FILE
-    return Deployment.from_dict(read_json_object(path, "snn-deploy export record (export.json)"), str(path))
+    data = read_json_object(path, "snn-deploy export record (export.json)")
+    if RECORD_HASH in data and data[RECORD_HASH] != record_hash(data):
+        raise TargetError(f"{path}: content differs from what was written at export (sha256 mismatch): "
+                          f"changed or damaged; export again")
+    return replace(Deployment.from_dict(data, str(path)), record_hashed=RECORD_HASH in data)
+
+
+def verify_files(export_dir: str | Path, deployment: Deployment) -> str | None:
+    """Check every file the record hashed; TargetError naming a file that is missing or differs.
+    Returns a note for an export written before hashes were recorded (it still loads)."""
+    export_dir = Path(export_dir)
+    if not deployment.hashes or not deployment.record_hashed:
+        return (f"note: {export_dir / EXPORT_FILE} records no content hashes (an older export): damage to its "
+                f"files cannot be detected; export again to add them")
+    if not isinstance(deployment.hashes, dict):
+        raise TargetError(f"{export_dir / EXPORT_FILE}: 'hashes' is not an object of file -> sha256")
+    for name, digest in sorted(deployment.hashes.items()):
+        path = export_dir / str(name)
+        if not path.is_file():
+            raise TargetError(f"{path}: missing (export.json lists it); export again")
+        if file_hash(path) != digest:
+            raise TargetError(f"{path}: content differs from what was written at export (sha256 mismatch): "
+                              f"changed or damaged; export again")
+    return None
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from hw_targets.deployment import EXPORT_FILE, GRAPH_ONLY, Deployment, read_deployment
+from hw_targets.deployment import EXPORT_FILE, GRAPH_ONLY, Deployment, read_deployment, verify_files
 from hw_targets.errors import TargetError
 from hw_targets.target import Target
 
@@ -97,6 +97,7 @@ def open_export(source: str | Path) -> tuple[Target, Deployment]:
         raise TargetError(f"{source} does not exist")
     if source.is_dir() and (source / EXPORT_FILE).is_file():
         deployment = read_deployment(source)
+        verify_files(source, deployment)
         if deployment.target == GRAPH_ONLY:
             raise TargetError(f"{source} holds the NIR graph only (exported with --target {GRAPH_ONLY}); "
                               f"export it for a target to simulate it")

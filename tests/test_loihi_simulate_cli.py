@@ -50,6 +50,7 @@ def test_simulate_data_prepares_input_as_training_did(export_dir, capsys):
     meta = json.loads((root / "exp_data" / "export.json").read_text())
     meta["data_config"] = make_data_config(str(data), 48, 64, downsample=2, bins_per_observation=2,
                                            encoding="binary")
+    meta.pop("record_sha256")          # edited by hand: no longer the record export wrote and hashed
     (root / "exp_data" / "export.json").write_text(json.dumps(meta))
     capsys.readouterr()
     assert main(["simulate", str(root / "exp_data"), "--data", str(data), "--samples", "2",

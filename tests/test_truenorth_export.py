@@ -83,7 +83,7 @@ def test_simulate_refuses_wrong_inputs(tmp_path):
     with pytest.raises(TargetError, match="does not exist"):
         simulate(tmp_path / "missing", {"input": (np.zeros((2, 4, 2, 6, 6)), None)}, "merolla2014", progress=False)
     (tmp_path / "truenorth_cores.json.gz").unlink()
-    with pytest.raises(TargetError, match="no TrueNorth core configuration"):
+    with pytest.raises(TargetError, match="truenorth_cores.json.gz: missing"):
         simulate(tmp_path, {"input": (np.zeros((2, 4, 2, 6, 6)), None)}, "merolla2014", progress=False)
 
 

@@ -178,8 +178,18 @@ def _neuron_params(where: str, group: h5py.Group) -> dict:
 
 
 def read_netx(path: str | Path) -> QNetwork:
-    """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied."""
-    path = Path(path)
+    """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied;
+    TargetError naming the file when it is not one or is damaged."""
+    try:
+        return _read_netx(Path(path))
+    except TargetError:
+        raise
+    except (KeyError, RuntimeError, OSError, ValueError, TypeError, IndexError) as exc:
+        # h5py reports damaged HDF5 structures as KeyError/RuntimeError/OSError from deep inside
+        raise TargetError(f"{path}: damaged netx HDF5 file ({type(exc).__name__}: {exc})") from None
+
+
+def _read_netx(path: Path) -> QNetwork:
     if not path.is_file():
         raise TargetError(f"netx file {path} does not exist")
     try:

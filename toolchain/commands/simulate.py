@@ -57,17 +57,43 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _inputs_from_npz(path: Path) -> dict:
+def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None) -> dict:
+    """{'input': (spikes [N, T, *input_shape], labels [N] or None)} from an .npz; ToolchainError naming
+    the file and what is wrong (not an .npz, damaged, wrong dtype, shape or values)."""
+    import zipfile
+
     import numpy as np
 
     if not path.is_file():
         raise ToolchainError(f"{path} does not exist")
-    with np.load(path) as data:
-        key = "input" if "input" in data.files else ("spikes" if "spikes" in data.files else None)
-        if key is None:
-            raise ToolchainError(f"{path}: no 'input' array (have {data.files})")
-        labels = data["labels"] if "labels" in data.files else None
-        return {"input": (data[key], labels)}
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ToolchainError(f"{path}: not an .npz archive (a single .npy array); save the spikes with "
+                                 f"numpy.savez(path, input=..., labels=...)")
+        with loaded as data:
+            key = "input" if "input" in data.files else ("spikes" if "spikes" in data.files else None)
+            if key is None:
+                raise ToolchainError(f"{path}: no 'input' array (have {data.files})")
+            spikes = data[key]
+            labels = data["labels"] if "labels" in data.files else None
+    except ToolchainError:
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zipfile.LargeZipFile) as exc:
+        raise ToolchainError(f"{path}: not a readable .npz archive of spike arrays "
+                             f"({type(exc).__name__}: {exc})") from None
+    if spikes.dtype.kind not in "biuf":
+        raise ToolchainError(f"{path}: 'input' has dtype {spikes.dtype}; spikes are bool or 0/1 numbers")
+    if input_shape is not None and (spikes.ndim != len(input_shape) + 2 or tuple(spikes.shape[2:]) != tuple(input_shape)):
+        raise ToolchainError(f"{path}: 'input' has shape {list(spikes.shape)}, spikes that do not fit the "
+                             f"export, which takes [N, T, {', '.join(map(str, input_shape))}]")
+    if spikes.size and not np.isin(spikes, (0, 1)).all():
+        raise ToolchainError(f"{path}: 'input' holds values other than 0 and 1 (e.g. {spikes[~np.isin(spikes, (0, 1))][0]}); "
+                             f"it must be binary spikes")
+    if labels is not None and (labels.dtype.kind not in "biu" or labels.shape != spikes.shape[:1]):
+        raise ToolchainError(f"{path}: 'labels' must be {spikes.shape[0]} whole numbers, got dtype {labels.dtype} "
+                             f"shape {list(labels.shape)}")
+    return {"input": (spikes, labels)}
 
 
 def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) -> dict:
@@ -83,12 +109,13 @@ def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) ->
             for split in splits}
 
 
-def input_sets(args: argparse.Namespace, data_config: dict | None) -> dict:
+def input_sets(args: argparse.Namespace, data_config: dict | None,
+               input_shape: tuple[int, ...] | None = None) -> dict:
     """The named input sets the command runs: the --data splits or the --input file, cut to --samples."""
     if args.data:
         sets = _inputs_from_data(args.data, data_config, [s for s in args.splits.split(",") if s])
     else:
-        sets = _inputs_from_npz(Path(args.input))
+        sets = _inputs_from_npz(Path(args.input), input_shape)
     if args.samples:
         sets = {k: (x[:args.samples], None if y is None else y[:args.samples]) for k, (x, y) in sets.items()}
     return sets
@@ -147,13 +174,18 @@ def run(args: argparse.Namespace) -> int:
     from hw_targets.registry import open_export
     from hw_targets.simulate import simulate
 
+    from hw_targets.deployment import verify_files
     from hw_targets.semantics import check_recorded
 
     source = Path(args.source)
     target, deployment = open_export(source)
     check_recorded(str(source), deployment.dt, deployment.semantics, args.dt, args.semantics)
     print(f"{source}: dt {deployment.dt or args.dt} s per step, semantics {deployment.semantics or args.semantics or 'nir'}")
-    sets = input_sets(args, deployment.data_config)
+    if source.is_dir():
+        note = verify_files(source, deployment)
+        if note:
+            print(note)
+    sets = input_sets(args, deployment.data_config, deployment.input_shape)
     with executor_from_args(args, default_workers=1) as executor:
         def map_chunks(task, chunks):
             return executor.map(task, chunks, desc="simulate chunks", progress=len(chunks) > 1)
