@@ -185,4 +185,4 @@ def fold_pools(graph: nir.NIRGraph, target: str) -> nir.NIRGraph:
         source = chain[index - 1]
         edges = [e for e in edges if name not in e] + [(source, rest[0])]
         del nodes[name]
-    return nir.NIRGraph(nodes=nodes, edges=edges, metadata=dict(graph.metadata))
+    return nir.NIRGraph(nodes=nodes, edges=edges, metadata=dict(graph.metadata), type_check=False)

@@ -65,7 +65,7 @@ def with_run_options(graph: nir.NIRGraph, dt: float | None = None, semantics: st
                                 f"pass --dt SECONDS (e.g. --dt 1e-3)")
         given = 1.0                # Sinabs counts time constants in steps: dt is one step
     metadata.update(dt=float(given), semantics=name)
-    out = nir.NIRGraph(nodes=dict(graph.nodes), edges=list(graph.edges), metadata=metadata)
+    out = nir.NIRGraph(nodes=dict(graph.nodes), edges=list(graph.edges), metadata=metadata, type_check=False)
     return out
 
 
@@ -80,7 +80,7 @@ def chip_form(graph: nir.NIRGraph) -> nir.NIRGraph:
     nodes = dict(graph.nodes)
     for name, node in graph.nodes.items():
         nodes[name] = _restated(node, profile.dt_scale, profile.leak_form, dt)
-    return nir.NIRGraph(nodes=nodes, edges=list(graph.edges), metadata=dict(graph.metadata))
+    return nir.NIRGraph(nodes=nodes, edges=list(graph.edges), metadata=dict(graph.metadata), type_check=False)
 
 
 def _restated(node: nir.NIRNode, dt_scale: str, leak_form: str, dt: float) -> nir.NIRNode:
