@@ -80,9 +80,13 @@ class Deployment:
         return deployment.checked()
 
     @classmethod
-    def for_file(cls, target: str, path: Path) -> "Deployment":
-        """A foreign file without export.json: the readout's defaults, shapes from the network (`fitted`)."""
-        return cls(target=target, source=str(path), model_name=Path(path).stem)
+    def for_file(cls, target: str, path: Path, input_shape: tuple[int, ...] | None = None,
+                 reset_interval: int = 0) -> "Deployment":
+        """A foreign file without export.json: the readout's defaults, shapes from the network (`fitted`)
+        unless the caller gives the input shape (a file that states none), and the caller's state reset."""
+        return cls(target=target, source=str(path), model_name=Path(path).stem,
+                   input_shape=None if input_shape is None else tuple(int(s) for s in input_shape),
+                   reset_interval=int(reset_interval))
 
     def fitted(self, input_shape: tuple[int, ...], output_size: int) -> "Deployment":
         """This record with the shapes of the network a target loaded filled in where it had none."""

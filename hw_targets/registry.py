@@ -90,8 +90,14 @@ def reload() -> None:
     _loaded = None
 
 
-def open_export(source: str | Path) -> tuple[Target, Deployment]:
-    """The target and deployment record of an export directory, or of a foreign file a target recognises."""
+def open_export(source: str | Path, input_shape: tuple[int, ...] | None = None,
+                reset_interval: int | None = None) -> tuple[Target, Deployment]:
+    """The target and deployment record of an export directory, or of a foreign file a target recognises.
+
+    input_shape and reset_interval say how to run a foreign file that states neither (a lava-dl netx file
+    without an input layer, run with netx's reset_interval); an export directory states both, so a value
+    that contradicts it is refused.
+    """
     source = Path(source)
     if not source.exists():
         raise TargetError(f"{source} does not exist")
@@ -101,8 +107,15 @@ def open_export(source: str | Path) -> tuple[Target, Deployment]:
         if deployment.target == GRAPH_ONLY:
             raise TargetError(f"{source} holds the NIR graph only (exported with --target {GRAPH_ONLY}); "
                               f"export it for a target to simulate it")
+        if input_shape is not None and deployment.input_shape is not None and \
+                tuple(input_shape) != tuple(deployment.input_shape):
+            raise TargetError(f"{source}: the export takes input shape {list(deployment.input_shape)}, "
+                              f"the input shape given is {list(input_shape)}")
+        if reset_interval is not None and int(reset_interval) != deployment.reset_interval:
+            raise TargetError(f"{source}: the export resets its state every {deployment.reset_interval} steps "
+                              f"(0: never), fixed at export; --reset-interval {reset_interval} contradicts it")
         return get_target(deployment.target), deployment
     for target in targets().values():
         if target.recognises(source):
-            return target, Deployment.for_file(target.name, source)
+            return target, Deployment.for_file(target.name, source, input_shape, reset_interval or 0)
     raise TargetError(f"{source}: no {EXPORT_FILE} (not an export directory) and no registered target reads it")

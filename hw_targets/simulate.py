@@ -50,13 +50,16 @@ class Simulation:
 
 
 def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = None, progress: bool = True,
-             chunk_samples: int | None = None, map_chunks: ChunkMap | None = None) -> Simulation:
+             chunk_samples: int | None = None, map_chunks: ChunkMap | None = None,
+             input_shape: tuple[int, ...] | None = None, reset_interval: int | None = None) -> Simulation:
     """Run every input set on the export (directory, or a foreign file a target recognises).
 
     chunk_samples: samples per chunk (None: one chunk), a multiple of BATCH; map_chunks: runs
     `simulate_chunk` on every chunk and returns the results in order (None: here, one after the other).
+    input_shape, reset_interval: how to run a foreign file that states neither (`open_export`).
     """
-    target, deployment = open_export(source)
+    run_options = {"input_shape": input_shape, "reset_interval": reset_interval}
+    target, deployment = open_export(source, **run_options)
     network = target.load(Path(source), deployment)
     deployment = deployment.fitted(network.input_shape, network.output_size)
     spikes = {name: _checked_spikes(x, deployment, name) for name, (x, _) in inputs.items()}
@@ -70,7 +73,8 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     if map_chunks is None:
         results = [_run_chunk(target, network, deployment, preset, chunk, progress, source) for chunk in chunks]
     else:
-        results = list(map_chunks(partial(simulate_chunk, str(Path(source).resolve()), preset), chunks))
+        results = list(map_chunks(partial(simulate_chunk, str(Path(source).resolve()), preset, **run_options),
+                                  chunks))
     record = merge_records([chunk_record for chunk_record, _ in results])
     output = np.concatenate([chunk_output for _, chunk_output in results], axis=1)
     counts = readout.vote_counts(output, deployment.vote_size, n_classes, deployment.readout)
@@ -96,9 +100,10 @@ def split_samples(spikes: np.ndarray, chunk_samples: int, batch: int = BATCH) ->
     return [spikes[start:start + chunk_samples] for start in range(0, len(spikes), chunk_samples)]
 
 
-def simulate_chunk(source: str, preset: str | Path | None, spikes: np.ndarray) -> Chunk:
+def simulate_chunk(source: str, preset: str | Path | None, spikes: np.ndarray,
+                   input_shape: tuple[int, ...] | None = None, reset_interval: int | None = None) -> Chunk:
     """One chunk of checked spikes bool [n, T, ...] on the export at `source`: a task for an executor."""
-    target, deployment = open_export(source)
+    target, deployment = open_export(source, input_shape, reset_interval)
     network = target.load(Path(source), deployment)
     return _run_chunk(target, network, deployment.fitted(network.input_shape, network.output_size), preset,
                       spikes, False, source)

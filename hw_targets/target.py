@@ -165,8 +165,10 @@ class Target(ABC):
         """True for a file or folder without export.json that `load` can still read (a foreign format)."""
         return False
 
-    def check_reference(self, export_dir: Path, spikes: np.ndarray) -> ReferenceCheck:
-        """Run spikes [N, T, *input_shape] on the reference implementation and compare with ours."""
+    def check_reference(self, export_dir: Path, spikes: np.ndarray,
+                        deployment: Deployment | None = None) -> ReferenceCheck:
+        """Run spikes [N, T, *input_shape] on the reference implementation and compare with ours
+        (`deployment`: how to run a foreign file, as `open_export` gave it)."""
         raise TargetError(f"target {self.name!r} has no reference implementation to check against")
 
     def limits(self) -> dict[str, object]:

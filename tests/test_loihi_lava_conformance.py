@@ -153,3 +153,18 @@ def test_reset_interval_phases_match_lava_lifreset(tmp_path):
         layer.reset_interval = 0
     _, free = simulate(net, x.swapaxes(0, 1), record=True)
     assert any(not np.array_equal(a.v, b.v) for a, b in zip(free, traces))
+
+
+def test_lava_dl_file_without_input_layer_with_reset_interval_matches_lava(tmp_path, capsys):
+    """A slayer CUBA net written by lava-dl's own exporter (no input layer), run with reset_interval."""
+    from pathlib import Path
+
+    from toolchain.cli import main
+
+    fixtures = Path(__file__).resolve().parent / "fixtures" / "netx"
+    with np.load(fixtures / "slayer_conv.npz") as data:
+        np.savez(tmp_path / "x.npz", input=data["input"][:2])
+    capsys.readouterr()
+    assert main(["simulate", str(fixtures / "slayer_conv.net"), "--input", str(tmp_path / "x.npz"),
+                 "--input-shape", "2,12,16", "--reset-interval", "4", "--reference-check", "2"]) == 0
+    assert "Lava conformance on 2 samples, 4 layers: spikes, u and v identical at every step" in capsys.readouterr().out

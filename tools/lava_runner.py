@@ -8,7 +8,9 @@ It imports nothing from snn-deploy. Two modes, both with Loihi2SimCfg(select_tag
       mantissas: a chain of Lava Dense -> LIF processes.
   python lava_runner.py netx NET.net INPUT.npz OUT.npz [--no-state] [--last-only]
       INPUT holds `input` [N, T, C, H, W] or [N, T, n] spikes; the network is lava-dl's
-      netx.hdf5.Network (with its `reset_interval` and `reset_offset` when INPUT holds them). Input is zero-padded by `steps` - T (npz key `steps`, default T + layers).
+      netx.hdf5.Network (with its `reset_interval` and `reset_offset` when INPUT holds them, and
+      `input_shape` [C, H, W] or [n], given to netx in its (x, y, f) order, for a file without an
+      input layer). Input is zero-padded by `steps` - T (npz key `steps`, default T + layers).
 
 OUT holds per layer i `s{i}`, `u{i}`, `v{i}`: int [N, steps, n] with neurons flattened in
 [C, H, W] order (Lava's (x, y, f) transposed), `seconds` [N]: wall time of each run
@@ -38,6 +40,15 @@ def _reset_arguments(spec) -> dict:
     if "reset_interval" not in spec.files:
         return {}
     return {"reset_interval": int(spec["reset_interval"]), "reset_offset": int(spec["reset_offset"])}
+
+
+def _network_arguments(spec) -> dict:
+    """netx.hdf5.Network's keyword arguments from the input npz: reset, and the input shape netx takes
+    in (x, y, f) order where the file has no input layer to state it."""
+    args = _reset_arguments(spec)
+    if "input_shape" in spec.files:
+        args["input_shape"] = tuple(int(s) for s in spec["input_shape"][::-1])
+    return args
 
 
 def _run(top, sources, probes, steps):
@@ -110,7 +121,7 @@ def run_netx(net_path: str, input_path: str, out_path: str, with_state: bool, la
     seconds = []
     for sample in inputs:
         start = time.perf_counter()
-        net = netx.hdf5.Network(net_config=net_path, **_reset_arguments(spec))
+        net = netx.hdf5.Network(net_config=net_path, **_network_arguments(spec))
         steps = int(spec["steps"]) if "steps" in spec else sample.shape[0] + len(net.layers)
         shape = net.inp.shape
         frames = sample.reshape(sample.shape[0], -1) if len(shape) == 1 else \

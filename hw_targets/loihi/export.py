@@ -79,11 +79,13 @@ def export_files(graph: nir.NIRGraph, out_dir: Path, chip: LoihiChip = DEFAULT_C
                        | {"quantization": d["quantization"]} for d in doc["layers"]]}
 
 
-def load_network(source: Path, chip: LoihiChip = DEFAULT_CHIP, max_chips: int | None = None) -> LoihiNetwork:
-    """The network and placement an export directory holds; a bare .net file (no mapping) is mapped here."""
+def load_network(source: Path, chip: LoihiChip = DEFAULT_CHIP, max_chips: int | None = None,
+                 input_shape: tuple[int, ...] | None = None, reset_interval: int = 0) -> LoihiNetwork:
+    """The network and placement an export directory holds; a bare .net file (no mapping) is mapped here,
+    with the input shape it lacks and netx's reset_interval when given (`netx.read_netx`)."""
     source = Path(source)
     if source.is_file():
-        net = read_netx(source)
+        net = read_netx(source, input_shape=input_shape, reset_interval=reset_interval)
         return LoihiNetwork(net, map_network(net, chip, max_chips=max_chips))
     net = read_netx(source / NETX_FILE)
     path = source / MAPPING_FILE

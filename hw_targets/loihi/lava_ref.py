@@ -79,12 +79,13 @@ def netx_reset_arguments(net: QNetwork) -> tuple[int, int]:
 def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None, state: bool = True,
              timeout: float = 600, last_only: bool = False,
              bias_onset: list[int] | None = None, reset_interval: int = 0,
-             reset_offset: int = 0) -> dict[str, np.ndarray]:
+             reset_offset: int = 0, input_shape: tuple[int, ...] | None = None) -> dict[str, np.ndarray]:
     """lava-dl netx.hdf5.Network of `net_path` on inputs [N, T, ...]; s{i} (and u{i}, v{i}) [N, steps, n].
 
     `bias_onset` (one step per layer, `QLayer.bias_onset`): layer k's bias is switched on at that step
     (lava_schedule_runner.py); then every layer's state is returned. reset_interval > 0: netx builds
     LIFReset neurons (`netx.hdf5.Network(reset_interval=..., reset_offset=...)`, see netx_reset_arguments).
+    input_shape [C, H, W] or [n]: for a file without an input layer (netx's `input_shape`, in (x, y, f)).
     """
     with tempfile.TemporaryDirectory(prefix="snn-lava-") as tmp:
         spec = {"input": np.asarray(inputs, np.int64)}
@@ -93,6 +94,8 @@ def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None,
         if reset_interval:
             spec["reset_interval"] = np.int64(reset_interval)
             spec["reset_offset"] = np.int64(reset_offset)
+        if input_shape is not None:
+            spec["input_shape"] = np.asarray(input_shape, np.int64)
         scheduled = bias_onset is not None and any(int(o) > 0 for o in bias_onset)
         if scheduled:
             spec["bias_onset"] = np.asarray(bias_onset, np.int64)
@@ -143,7 +146,7 @@ def compare_network(net: QNetwork, net_file: str | Path, inputs: np.ndarray, tim
     interval, offset = netx_reset_arguments(net)
     ref = run_netx(net_file, inputs, steps=steps, state=True, timeout=timeout,
                    bias_onset=[layer.bias_onset for layer in net.layers], reset_interval=interval,
-                   reset_offset=offset)
+                   reset_offset=offset, input_shape=tuple(net.input_shape))
     outputs: list[np.ndarray] = []
     _, traces = simulate(net, inputs.swapaxes(0, 1), record=True,
                          observe=lambda k, act: outputs.append(act.spikes_out.swapaxes(0, 1)))

@@ -14,7 +14,10 @@ clip/truncate; conv weights are used as stored (Lava's Conv has no exponent and 
 its accumulated input wraps at 24 bits; an `input` layer with a neuron is a CUBA layer fed by the
 input spikes directly (a_in = spike, no synapse, so no delay), as netx's Input block wires it
 (lava-nc 0.10 itself cannot compile that block: "No subcompiler exists for ... PyInputModel", so
-this case follows netx's source and is not checked against Lava). One quirk is kept on purpose: for an all-negative dense layer netx may scale a weight to -256, which
+this case follows netx's source and is not checked against Lava). A file without an `input` layer (lava-dl's tutorials export their blocks alone) takes its input shape
+from the caller, as `netx.hdf5.Network(input_shape=...)` does (there in (x, y, f) order, here [C, H, W]);
+a dense first layer needs none, its weights give it. `reset_interval` builds netx's LIFReset: netx gives
+its k-th neuron layer the phase reset_offset + 1 + k (hdf5.py `_create`: "time starts from 1"). One quirk is kept on purpose: for an all-negative dense layer netx may scale a weight to -256, which
 Lava's inhibitory clip turns into -255 before truncation; the reader reproduces that.
 """
 
@@ -169,19 +172,36 @@ def _neuron_params(where: str, group: h5py.Group) -> dict:
         return {"du": -1, "dv": 4096, "vth": (1 << 18 - 1)}
     neuron = group["neuron"]
     kind = _str(neuron["type"])
+    if kind == "SDNN":
+        raise TargetError(f"{where}: neuron type 'SDNN' (sigma-delta, graded messages) is not supported: this "
+                          f"simulator runs CUBA LIF neurons with binary spikes only")
     if kind not in ("CUBA", "LOIHI"):
         raise TargetError(f"{where}: neuron type {kind!r} is not supported (CUBA only)")
     if "messageBits" in neuron and int(np.asarray(neuron["messageBits"][()])) != 0:
         raise TargetError(f"{where}: graded spikes (messageBits > 0) are not supported")
+    if "gradedSpike" in neuron and bool(np.asarray(neuron["gradedSpike"][()])):
+        raise TargetError(f"{where}: graded spikes (gradedSpike true) are not supported")
     return {"du": int(np.asarray(neuron["iDecay"][()])) - 1, "dv": int(np.asarray(neuron["vDecay"][()])),
             "vth": int(np.asarray(neuron["vThMant"][()]))}
 
 
-def read_netx(path: str | Path) -> QNetwork:
+def read_netx(path: str | Path, input_shape: tuple[int, ...] | None = None, reset_interval: int = 0,
+              reset_offset: int = 0) -> QNetwork:
     """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied;
-    TargetError naming the file when it is not one or is damaged."""
+    TargetError naming the file when it is not one or is damaged.
+
+    input_shape [C, H, W] or [n]: for a file without an input layer (one with it must agree);
+    reset_interval > 0: netx's LIFReset phases (module docstring), reset_offset as netx takes it.
+    """
+    if reset_interval < 0 or reset_offset < 0:
+        raise TargetError(f"{path}: reset interval {reset_interval} and offset {reset_offset} must be >= 0")
     try:
-        return _read_netx(Path(path))
+        net = _read_netx(Path(path), None if input_shape is None else tuple(int(s) for s in input_shape))
+        if reset_interval:
+            for k, layer in enumerate(net.layers):
+                layer.reset_interval = int(reset_interval)
+                layer.reset_offset = int(reset_offset) + 1 + k
+        return net
     except TargetError:
         raise
     except (KeyError, RuntimeError, OSError, ValueError, TypeError, IndexError) as exc:
@@ -189,7 +209,7 @@ def read_netx(path: str | Path) -> QNetwork:
         raise TargetError(f"{path}: damaged netx HDF5 file ({type(exc).__name__}: {exc})") from None
 
 
-def _read_netx(path: Path) -> QNetwork:
+def _read_netx(path: Path, given_shape: tuple[int, ...] | None) -> QNetwork:
     if not path.is_file():
         raise TargetError(f"netx file {path} does not exist")
     try:
@@ -216,6 +236,11 @@ def _read_netx(path: Path) -> QNetwork:
                 continue
             out_shape = tuple(int(s) for s in np.asarray(group["shape"][()]).reshape(-1))
             if kind == "input":
+                # a flat view of the same input (other rank, same size) is the same input
+                if given_shape is not None and given_shape != out_shape and (
+                        len(given_shape) == len(out_shape) or int(np.prod(given_shape)) != int(np.prod(out_shape))):
+                    raise TargetError(f"{where}: the input layer states shape {list(out_shape)}, the input "
+                                      f"shape given is {list(given_shape)}")
                 input_shape = out_shape
                 shape = out_shape
                 if "neuron" in group:
@@ -226,10 +251,10 @@ def _read_netx(path: Path) -> QNetwork:
                                          weight=np.ones(1, np.int64), bias=_full_bias(bias, out_shape),
                                          **params))
                 continue
-            if shape is None:
-                raise TargetError(f"{where}: no input layer gives the input shape")
             params = _neuron_params(where, group)
-            weight = np.asarray(group["weight"][()]).astype(np.int64)
+            weight = _whole(where, group["weight"][()])
+            if shape is None:
+                shape = input_shape = _first_input_shape(where, kind, weight, out_shape, given_shape)
             bias = np.asarray(group["bias"][()], np.int64) if "bias" in group else None
             if "delay" in group:
                 raise TargetError(f"{where}: synaptic delays are not supported")
@@ -264,8 +289,37 @@ def _read_netx(path: Path) -> QNetwork:
             shape = out_shape
             flatten = False
         if input_shape is None or not layers:
-            raise TargetError(f"{path}: netx network needs an input layer and at least one conv/dense layer")
+            raise TargetError(f"{path}: netx network needs at least one conv or dense layer")
     return QNetwork(layers=layers, input_shape=input_shape)
+
+
+def _whole(where: str, values) -> np.ndarray:
+    """Weights as int64; slayer stores whole numbers as float32, anything else is not a chip's weight."""
+    values = np.asarray(values)
+    if values.dtype.kind == "f":
+        if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
+            bad = values[~np.isfinite(values) | (values != np.round(values))].reshape(-1)[0]
+            raise TargetError(f"{where}: weight {bad} is not a whole number (netx weights are integers)")
+    elif values.dtype.kind not in "iub":
+        raise TargetError(f"{where}: weights of dtype {values.dtype} (netx weights are integers)")
+    return values.astype(np.int64)
+
+
+def _first_input_shape(where: str, kind: str, weight: np.ndarray, out_shape: tuple[int, ...],
+                       given: tuple[int, ...] | None) -> tuple[int, ...]:
+    """The input shape of a file without an input layer: given, or a dense layer's weight width."""
+    if kind == "dense":
+        n_in = weight.size // max(int(np.prod(out_shape)), 1)
+        if given is not None and int(np.prod(given)) != n_in:
+            raise TargetError(f"{where}: the first dense layer takes {n_in} inputs, the input shape given "
+                              f"{list(given)} holds {int(np.prod(given))}")
+        return given or (n_in,)
+    if given is None:
+        raise TargetError(f"{where}: the file has no input layer to give the input shape of this conv layer; "
+                          f"pass it as --input-shape C,H,W (lava-dl: netx.hdf5.Network(input_shape=(x, y, f)))")
+    if len(given) != 3:
+        raise TargetError(f"{where}: a conv layer needs an input shape C,H,W; given {list(given)}")
+    return given
 
 
 def _full_bias(bias: np.ndarray | None, out_shape: tuple[int, ...]) -> np.ndarray | None:

@@ -44,6 +44,9 @@ class LoihiTarget(Target):
     def load(self, export_dir: Path, deployment: Deployment) -> LoihiNetwork:
         from hw_targets.loihi.export import load_network
 
+        if Path(export_dir).is_file():          # a bare netx file: shape and reset as the caller runs it
+            return load_network(export_dir, self.chip, deployment.chips, input_shape=deployment.input_shape,
+                                reset_interval=deployment.reset_interval)
         return load_network(export_dir, self.chip, deployment.chips)
 
     def meter(self, network: LoihiNetwork, presets: Sequence[loihi_chip.LoihiPreset], timesteps: int) -> LoihiMeter:
@@ -65,12 +68,15 @@ class LoihiTarget(Target):
         path = Path(path)
         return (path.is_file() and path.suffix == ".net") or (path.is_dir() and (path / NETX_FILE).is_file())
 
-    def check_reference(self, export_dir: Path, spikes: np.ndarray) -> ReferenceCheck:
-        from hw_targets.loihi.export import load_network
+    def check_reference(self, export_dir: Path, spikes: np.ndarray,
+                        deployment: Deployment | None = None) -> ReferenceCheck:
         from hw_targets.loihi.lava_ref import compare_network
 
         export_dir = Path(export_dir)
-        network = load_network(export_dir, self.chip)
+        if deployment is None:
+            from hw_targets.deployment import Deployment as Record
+            deployment = Record.for_file(self.name, export_dir)
+        network = self.load(export_dir, deployment)
         check = compare_network(network.net, export_dir if export_dir.is_file() else export_dir / NETX_FILE, spikes)
         bad = [f"{e['name']} ({', '.join(k for k in ('spikes', 'u', 'v') if not e[k])})"
                for e in check["layers"] if not (e["spikes"] and e["u"] and e["v"])]

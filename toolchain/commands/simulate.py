@@ -52,6 +52,13 @@ def register(subparsers) -> None:
                         "--executor ray) and merged into the record one run would give")
     p.add_argument("--dt", type=float, default=None,
                    help="seconds per timestep, checked against the export's (a contradiction is refused)")
+    p.add_argument("--input-shape", default=None, metavar="C,H,W",
+                   help="input shape of a lava-dl netx file without an input layer, as netx.hdf5.Network("
+                        "input_shape=...) takes it but in [C, H, W] order (default: from --input's spikes)")
+    p.add_argument("--reset-interval", type=int, default=None, metavar="N",
+                   help="run a netx file as lava-dl's netx.hdf5.Network(reset_interval=N) does: every layer's "
+                        "state cleared every N steps, layer k at phase k + 1 (LIFReset), so samples can stream "
+                        "back to back (an export directory states its own)")
     add_semantics_argument(p)
     add_executor_arguments(p, workers_default="1")
     p.set_defaults(func=run)
@@ -168,6 +175,19 @@ def print_record(record) -> None:
             print(f"{label} per inference: {fig.value * unit[0]:.4g} {unit[1]} ({fig.kind}; {fig.source})")
 
 
+def parse_shape(text: str | None, flag: str = "--input-shape") -> tuple[int, ...] | None:
+    """'C,H,W' (or 'N') -> a tuple of positive ints; ToolchainError naming the flag otherwise."""
+    if text is None:
+        return None
+    try:
+        shape = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        shape = ()
+    if not shape or min(shape) < 1:
+        raise ToolchainError(f"{flag} {text!r}: give positive sizes separated by commas, e.g. 2,64,64")
+    return shape
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -178,7 +198,10 @@ def run(args: argparse.Namespace) -> int:
     from hw_targets.semantics import check_recorded
 
     source = Path(args.source)
-    target, deployment = open_export(source)
+    if args.reset_interval is not None and args.reset_interval < 0:
+        raise ToolchainError(f"--reset-interval {args.reset_interval}: must be 0 (never) or a positive step count")
+    input_shape = parse_shape(args.input_shape)
+    target, deployment = open_export(source, input_shape, args.reset_interval)
     check_recorded(str(source), deployment.dt, deployment.semantics, args.dt, args.semantics)
     print(f"{source}: dt {deployment.dt or args.dt} s per step, semantics {deployment.semantics or args.semantics or 'nir'}")
     if source.is_dir():
@@ -186,10 +209,15 @@ def run(args: argparse.Namespace) -> int:
         if note:
             print(note)
     sets = input_sets(args, deployment.data_config, deployment.input_shape)
+    if input_shape is None and source.is_file() and args.input:
+        # a file that may state no input shape takes the spikes' own; a file that states one checks it
+        input_shape = tuple(int(s) for s in next(iter(sets.values()))[0].shape[2:])
+        target, deployment = open_export(source, input_shape, args.reset_interval)
     with executor_from_args(args, default_workers=1) as executor:
         def map_chunks(task, chunks):
             return executor.map(task, chunks, desc="simulate chunks", progress=len(chunks) > 1)
-        simulation = simulate(source, sets, args.preset, chunk_samples=args.chunk_samples, map_chunks=map_chunks)
+        simulation = simulate(source, sets, args.preset, chunk_samples=args.chunk_samples, map_chunks=map_chunks,
+                              input_shape=input_shape, reset_interval=args.reset_interval)
     add_metrics(simulation, sets)
     record = simulation.record
     record.extra["data"] = args.data or args.input
@@ -197,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     print_record(record)
     if args.reference_check > 0:
         spikes = np.concatenate([x for x, _ in sets.values()])[:args.reference_check]
-        check = target.check_reference(source, spikes)
+        check = target.check_reference(source, spikes, deployment)
         record.extra["reference_check"] = {"reference": check.reference, "identical": check.identical,
                                            "samples": check.samples, **check.details}
         print(check.summary)
