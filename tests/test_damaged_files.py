@@ -1,5 +1,5 @@
 """Damaged copies of every file `simulate` reads (export.json, mapping.json, the netx network.net,
-graph.nir, the spikes .npz) and of the checkpoint `export` reads: each gives one line naming the file
+graph.nir (checked by export.json's hash), the spikes .npz) and of the checkpoint `export` reads: each gives one line naming the file
 and exit status 1: no traceback, nothing computed on damaged payload bytes, nothing half-written.
 
 Damage kinds: truncation, byte flips inside the payload (past the first quarter of the file), and
@@ -89,7 +89,7 @@ def campaign(tmp: Path, copies: int = COPIES) -> dict[str, dict[str, int]]:
     export_dir, spikes = _export(tmp)
     rng = np.random.default_rng(0)
     files = {"export.json": (_wrong_json, "dir"), "mapping.json": (_wrong_json, "dir"),
-             "network.net": (None, "dir"), "spikes.npz": (_wrong_npz, "npz")}
+             "network.net": (None, "dir"), "graph.nir": (None, "dir"), "spikes.npz": (_wrong_npz, "npz")}
     counts: dict[str, dict[str, int]] = {}
     campaign.failures = []
     for name, (wrong, where) in files.items():
