@@ -35,6 +35,24 @@ OBSERVATIONS_PER_SEGMENT = 4
 SAMPLES_PER_SEGMENT = OBSERVATIONS_PER_SEGMENT - 1
 # The paper's split: 60 train, 12 in-domain test, 18 out-of-domain test samples.
 PAPER_SPLIT_SHARES = {"train": 60 / 90, "test_in": 12 / 90, "test_out": 18 / 90}
+# Root attribute: sha256 of what HDF5's own checksums do not cover (variable-length string attributes and
+# the scene-parameter strings, both in the unchecksummed global heap). Files without it predate checksums.
+CONTENT_HASH = "content_sha256"
+
+
+def unchecksummed_digest(h5: h5py.File) -> str:
+    """sha256 of the root attributes (but CONTENT_HASH) and segments/scene_params, as read back."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for key in sorted(k for k in h5.attrs if k != CONTENT_HASH):
+        value = h5.attrs[key]
+        value = value if isinstance(value, str) else np.asarray(value).tolist()
+        digest.update(f"{key}={json.dumps(value)};".encode())
+    if "segments/scene_params" in h5:
+        for text in h5["segments/scene_params"].asstr()[()]:
+            digest.update(text.encode() + b"\0")
+    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -190,7 +208,9 @@ def generate_dataset(path: str | os.PathLike, config: GeneratorConfig, executor:
     else:
         results = executor.map(generate_segment, jobs, desc="segments", progress=progress)
     with atomic_path(target) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as h5, _writer(h5, config, sizes) as write:
+        # libver="latest": superblock v3 and v2 object headers carry checksums of the file's metadata
+        # (shapes, types, chunk indexes, inline attributes), so damage there is an error on reading.
+        with h5py.File(tmp, "w", track_order=True, libver="latest") as h5, _writer(h5, config, sizes) as write:
             for result in results:
                 write(result)
     return sizes
@@ -227,7 +247,7 @@ class _writer:
             self.rgb = self.h5.create_dataset(
                 "observations/rgb", shape=(n_obs_max, self.config.height, self.config.width, 3), dtype=np.uint8,
                 chunks=(1, self.config.height, self.config.width, 3), compression="gzip", compression_opts=4,
-                shuffle=True, track_times=False)
+                shuffle=True, fletcher32=True, track_times=False)
         return self.write
 
     def write(self, seg: SegmentResult) -> None:
@@ -268,21 +288,28 @@ class _writer:
         from dvs_sim.events import EVENT_DTYPE
 
         events = np.concatenate(self.events) if self.events else np.zeros(0, EVENT_DTYPE)
-        opts = dict(compression="gzip", compression_opts=4, shuffle=True, track_times=False)
+        # fletcher32: every chunk carries a checksum HDF5 checks on each read, so a damaged payload byte
+        # is an error instead of a wrong event or label (an empty array has no chunk to check).
+        packed = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True, track_times=False)
+        plain = dict(fletcher32=True, chunks=True, track_times=False)
+
+        def dataset(name: str, values: np.ndarray, **opts) -> None:
+            h5.create_dataset(name, data=values, **(opts if len(values) else {"track_times": False}))
+
         for name in ("x", "y", "t", "p"):
-            h5.create_dataset(f"events/{name}", data=events[name], chunks=True if len(events) else None,
-                              **(opts if len(events) else {"track_times": False}))
+            dataset(f"events/{name}", events[name], **packed)
         n_obs = len(self.obs["segment"])
         dtypes = {"event_start": np.int64, "event_count": np.int64, "window": np.int64, "light_box": np.int32,
                   "light_green": np.bool_, "segment": np.int32}
         for name, values in self.obs.items():
-            h5.create_dataset(f"observations/{name}", data=np.asarray(values, dtypes[name]), track_times=False)
+            dataset(f"observations/{name}", np.asarray(values, dtypes[name]), **plain)
         for name, values in self.samples.items():
-            h5.create_dataset(f"samples/{name}", data=np.asarray(values, np.int32), track_times=False)
+            dataset(f"samples/{name}", np.asarray(values, np.int32), **plain)
+        # Variable-length strings live in HDF5's global heap, which has no checksum: CONTENT_HASH covers them.
         h5.create_dataset("segments/scene_params", data=np.array(self.segments["scene_params"], dtype=object),
                           dtype=h5py.string_dtype(), track_times=False)
         for name in ("split", "weather", "change_time_us"):
-            h5.create_dataset(f"segments/{name}", data=np.asarray(self.segments[name], np.int64), track_times=False)
+            dataset(f"segments/{name}", np.asarray(self.segments[name], np.int64), **plain)
         h5.attrs["format"] = FORMAT
         h5.attrs["version"] = FORMAT_VERSION
         h5.attrs["generator"] = cfg.to_json()
@@ -292,3 +319,5 @@ class _writer:
         h5.attrs["splits"] = json.dumps(list(SPLITS))
         h5.attrs["weathers"] = json.dumps(self.weather_names)
         h5.attrs["rgb_observations"] = n_obs if self.rgb is not None else 0
+        # A fixed-length string is stored inside the (checksummed) object header, unlike the others.
+        h5.attrs[CONTENT_HASH] = np.bytes_(unchecksummed_digest(h5))

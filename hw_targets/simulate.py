@@ -84,7 +84,7 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     for name, x in spikes.items():
         part = slice(start, start + len(x))
         predictions[name], split_scores[name] = decisions[part], scores[part]
-        if labels[name] is not None:
+        if labels[name] is not None and len(x):          # an empty split has no accuracy
             correct = int(np.sum(decisions[part] == labels[name]))
             record.accuracy[name] = correct / len(x)
             record.metrics[name] = {"samples": len(x), "correct": correct, "accuracy": correct / len(x)}

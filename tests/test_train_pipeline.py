@@ -10,7 +10,7 @@ from dvs_sim.events import make_events
 from dvs_sim.source import SPLITS, TrafficLightData
 import dvs_sim
 from toolchain import preprocess
-from toolchain.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
+from toolchain.checkpoint import CHECKPOINT_FORMAT, CONTENT_HASH, load_checkpoint
 from toolchain.cli import main
 from toolchain.errors import ToolchainError
 from toolchain.evaluate import evaluate_checkpoint, prepare_all
@@ -230,9 +230,13 @@ def test_checkpoint_errors(trained, tmp_path):
         load_checkpoint(junk)
     raw = torch.load(trained, weights_only=True)
     torch.save(dict(raw, version=99), tmp_path / "v99.pt")
+    torch.save(dict(raw, seed=raw["seed"] + 1), tmp_path / "changed.pt")
+    with pytest.raises(ToolchainError, match="sha256 mismatch"):
+        load_checkpoint(tmp_path / "changed.pt")
     with pytest.raises(ToolchainError, match="version 99"):
         load_checkpoint(tmp_path / "v99.pt")
-    torch.save(dict(raw, model_name="resnet"), tmp_path / "other.pt")
+    # without its content hash, so that the name check (not the hash check) is what refuses it
+    torch.save({**{k: v for k, v in raw.items() if k != CONTENT_HASH}, "model_name": "resnet"}, tmp_path / "other.pt")
     with pytest.raises(ToolchainError, match="unknown model 'resnet'"):
         load_checkpoint(tmp_path / "other.pt")
     torch.save({"state_dict": {}}, tmp_path / "plain.pt")

@@ -166,6 +166,11 @@ def _pair(group: h5py.Group, key: str, default: int) -> tuple[int, int]:
     return int_tuple(group[key][()], 2, key=key) if key in group else (default, default)
 
 
+# Lava's bit-accurate LIF (lava.proc.lif.models.PyLifModelBitAcc docstring): du and dv are 12-bit decays
+# (0..4095, netx's iDecay/vDecay up to 4096 = full decay), vth a 17-bit unsigned mantissa.
+NEURON_LIMITS = {"iDecay": 4096, "vDecay": 4096, "vThMant": (1 << 17) - 1}
+
+
 def _neuron_params(where: str, group: h5py.Group) -> dict:
     if "neuron" not in group:
         # netx's default for a dense layer without a neuron: non-leaky integrator, huge threshold
@@ -181,8 +186,20 @@ def _neuron_params(where: str, group: h5py.Group) -> dict:
         raise TargetError(f"{where}: graded spikes (messageBits > 0) are not supported")
     if "gradedSpike" in neuron and bool(np.asarray(neuron["gradedSpike"][()])):
         raise TargetError(f"{where}: graded spikes (gradedSpike true) are not supported")
-    return {"du": int(np.asarray(neuron["iDecay"][()])) - 1, "dv": int(np.asarray(neuron["vDecay"][()])),
-            "vth": int(np.asarray(neuron["vThMant"][()]))}
+    params = {"iDecay": _int_scalar(where, neuron, "iDecay"), "vDecay": _int_scalar(where, neuron, "vDecay"),
+              "vThMant": _int_scalar(where, neuron, "vThMant")}
+    for key, value in params.items():
+        if not 0 <= value <= NEURON_LIMITS[key]:
+            raise TargetError(f"{where}: neuron {key} = {value} is outside [0, {NEURON_LIMITS[key]}]")
+    return {"du": params["iDecay"] - 1, "dv": params["vDecay"], "vth": params["vThMant"]}
+
+
+def _int_scalar(where: str, group: h5py.Group, key: str) -> int:
+    """One integer (netx stores neuron parameters as integer scalars); text, floats or arrays are refused."""
+    value = np.asarray(group[key][()])
+    if value.size != 1 or value.dtype.kind not in "iu":
+        raise TargetError(f"{where}: neuron {key} must be one integer, got {value.dtype} {list(value.shape)}")
+    return int(value.reshape(()))
 
 
 def read_netx(path: str | Path, input_shape: tuple[int, ...] | None = None, reset_interval: int = 0,
@@ -297,9 +314,11 @@ def _whole(where: str, values) -> np.ndarray:
     """Weights as int64; slayer stores whole numbers as float32, anything else is not a chip's weight."""
     values = np.asarray(values)
     if values.dtype.kind == "f":
-        if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
-            bad = values[~np.isfinite(values) | (values != np.round(values))].reshape(-1)[0]
-            raise TargetError(f"{where}: weight {bad} is not a whole number (netx weights are integers)")
+        # beyond 2**31 no chip weight, and the cast to int64 would be undefined
+        wrong = ~np.isfinite(values) | (values != np.round(values)) | (np.abs(values) >= 2.0 ** 31)
+        if np.any(wrong):
+            bad = values[wrong].reshape(-1)[0]
+            raise TargetError(f"{where}: weight {bad} is not a whole number within 2**31 (netx weights are integers)")
     elif values.dtype.kind not in "iub":
         raise TargetError(f"{where}: weights of dtype {values.dtype} (netx weights are integers)")
     return values.astype(np.int64)

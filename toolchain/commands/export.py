@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hw_targets.errors import TargetError
 from toolchain.errors import ToolchainError
 
 
@@ -104,9 +105,15 @@ def export(source: str | Path, target: str, out: str | Path, force: bool = False
     if target != GRAPH_ONLY:
         get_target(target)                       # an unknown target, before the graph is built
     graph, data_config = resolve_source(source, dt, semantics)
-    with atomic_directory(out, force) as tmp:
-        return export_graph(graph, target, tmp, source=str(source), data_config=data_config, chips=chips,
-                            options=options)
+    try:
+        with atomic_directory(out, force) as tmp:
+            return export_graph(graph, target, tmp, source=str(source), data_config=data_config, chips=chips,
+                                options=options)
+    except TargetError as exc:
+        if str(source) in str(exc):
+            raise
+        # a target names the node and the limit; the user also needs to know which file it came from
+        raise TargetError(f"{source}: {exc}") from None
 
 
 def run(args: argparse.Namespace) -> int:
