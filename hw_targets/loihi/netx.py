@@ -14,7 +14,10 @@ clip/truncate; conv weights are used as stored (Lava's Conv has no exponent and 
 its accumulated input wraps at 24 bits; an `input` layer with a neuron is a CUBA layer fed by the
 input spikes directly (a_in = spike, no synapse, so no delay), as netx's Input block wires it
 (lava-nc 0.10 itself cannot compile that block: "No subcompiler exists for ... PyInputModel", so
-this case follows netx's source and is not checked against Lava). One quirk is kept on purpose: for an all-negative dense layer netx may scale a weight to -256, which
+this case follows netx's source and is not checked against Lava). A file without an `input` layer (lava-dl's tutorials export their blocks alone) takes its input shape
+from the caller, as `netx.hdf5.Network(input_shape=...)` does (there in (x, y, f) order, here [C, H, W]);
+a dense first layer needs none, its weights give it. `reset_interval` builds netx's LIFReset: netx gives
+its k-th neuron layer the phase reset_offset + 1 + k (hdf5.py `_create`: "time starts from 1"). One quirk is kept on purpose: for an all-negative dense layer netx may scale a weight to -256, which
 Lava's inhibitory clip turns into -255 before truncation; the reader reproduces that.
 """
 
@@ -163,23 +166,67 @@ def _pair(group: h5py.Group, key: str, default: int) -> tuple[int, int]:
     return int_tuple(group[key][()], 2, key=key) if key in group else (default, default)
 
 
+# Lava's bit-accurate LIF (lava.proc.lif.models.PyLifModelBitAcc docstring): du and dv are 12-bit decays
+# (0..4095, netx's iDecay/vDecay up to 4096 = full decay), vth a 17-bit unsigned mantissa.
+NEURON_LIMITS = {"iDecay": 4096, "vDecay": 4096, "vThMant": (1 << 17) - 1}
+
+
 def _neuron_params(where: str, group: h5py.Group) -> dict:
     if "neuron" not in group:
         # netx's default for a dense layer without a neuron: non-leaky integrator, huge threshold
         return {"du": -1, "dv": 4096, "vth": (1 << 18 - 1)}
     neuron = group["neuron"]
     kind = _str(neuron["type"])
+    if kind == "SDNN":
+        raise TargetError(f"{where}: neuron type 'SDNN' (sigma-delta, graded messages) is not supported: this "
+                          f"simulator runs CUBA LIF neurons with binary spikes only")
     if kind not in ("CUBA", "LOIHI"):
         raise TargetError(f"{where}: neuron type {kind!r} is not supported (CUBA only)")
     if "messageBits" in neuron and int(np.asarray(neuron["messageBits"][()])) != 0:
         raise TargetError(f"{where}: graded spikes (messageBits > 0) are not supported")
-    return {"du": int(np.asarray(neuron["iDecay"][()])) - 1, "dv": int(np.asarray(neuron["vDecay"][()])),
-            "vth": int(np.asarray(neuron["vThMant"][()]))}
+    if "gradedSpike" in neuron and bool(np.asarray(neuron["gradedSpike"][()])):
+        raise TargetError(f"{where}: graded spikes (gradedSpike true) are not supported")
+    params = {"iDecay": _int_scalar(where, neuron, "iDecay"), "vDecay": _int_scalar(where, neuron, "vDecay"),
+              "vThMant": _int_scalar(where, neuron, "vThMant")}
+    for key, value in params.items():
+        if not 0 <= value <= NEURON_LIMITS[key]:
+            raise TargetError(f"{where}: neuron {key} = {value} is outside [0, {NEURON_LIMITS[key]}]")
+    return {"du": params["iDecay"] - 1, "dv": params["vDecay"], "vth": params["vThMant"]}
 
 
-def read_netx(path: str | Path) -> QNetwork:
-    """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied."""
-    path = Path(path)
+def _int_scalar(where: str, group: h5py.Group, key: str) -> int:
+    """One integer (netx stores neuron parameters as integer scalars); text, floats or arrays are refused."""
+    value = np.asarray(group[key][()])
+    if value.size != 1 or value.dtype.kind not in "iu":
+        raise TargetError(f"{where}: neuron {key} must be one integer, got {value.dtype} {list(value.shape)}")
+    return int(value.reshape(()))
+
+
+def read_netx(path: str | Path, input_shape: tuple[int, ...] | None = None, reset_interval: int = 0,
+              reset_offset: int = 0) -> QNetwork:
+    """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied;
+    TargetError naming the file when it is not one or is damaged.
+
+    input_shape [C, H, W] or [n]: for a file without an input layer (one with it must agree);
+    reset_interval > 0: netx's LIFReset phases (module docstring), reset_offset as netx takes it.
+    """
+    if reset_interval < 0 or reset_offset < 0:
+        raise TargetError(f"{path}: reset interval {reset_interval} and offset {reset_offset} must be >= 0")
+    try:
+        net = _read_netx(Path(path), None if input_shape is None else tuple(int(s) for s in input_shape))
+        if reset_interval:
+            for k, layer in enumerate(net.layers):
+                layer.reset_interval = int(reset_interval)
+                layer.reset_offset = int(reset_offset) + 1 + k
+        return net
+    except TargetError:
+        raise
+    except (KeyError, RuntimeError, OSError, ValueError, TypeError, IndexError) as exc:
+        # h5py reports damaged HDF5 structures as KeyError/RuntimeError/OSError from deep inside
+        raise TargetError(f"{path}: damaged netx HDF5 file ({type(exc).__name__}: {exc})") from None
+
+
+def _read_netx(path: Path, given_shape: tuple[int, ...] | None) -> QNetwork:
     if not path.is_file():
         raise TargetError(f"netx file {path} does not exist")
     try:
@@ -206,6 +253,11 @@ def read_netx(path: str | Path) -> QNetwork:
                 continue
             out_shape = tuple(int(s) for s in np.asarray(group["shape"][()]).reshape(-1))
             if kind == "input":
+                # a flat view of the same input (other rank, same size) is the same input
+                if given_shape is not None and given_shape != out_shape and (
+                        len(given_shape) == len(out_shape) or int(np.prod(given_shape)) != int(np.prod(out_shape))):
+                    raise TargetError(f"{where}: the input layer states shape {list(out_shape)}, the input "
+                                      f"shape given is {list(given_shape)}")
                 input_shape = out_shape
                 shape = out_shape
                 if "neuron" in group:
@@ -216,10 +268,10 @@ def read_netx(path: str | Path) -> QNetwork:
                                          weight=np.ones(1, np.int64), bias=_full_bias(bias, out_shape),
                                          **params))
                 continue
-            if shape is None:
-                raise TargetError(f"{where}: no input layer gives the input shape")
             params = _neuron_params(where, group)
-            weight = np.asarray(group["weight"][()]).astype(np.int64)
+            weight = _whole(where, group["weight"][()])
+            if shape is None:
+                shape = input_shape = _first_input_shape(where, kind, weight, out_shape, given_shape)
             bias = np.asarray(group["bias"][()], np.int64) if "bias" in group else None
             if "delay" in group:
                 raise TargetError(f"{where}: synaptic delays are not supported")
@@ -254,8 +306,39 @@ def read_netx(path: str | Path) -> QNetwork:
             shape = out_shape
             flatten = False
         if input_shape is None or not layers:
-            raise TargetError(f"{path}: netx network needs an input layer and at least one conv/dense layer")
+            raise TargetError(f"{path}: netx network needs at least one conv or dense layer")
     return QNetwork(layers=layers, input_shape=input_shape)
+
+
+def _whole(where: str, values) -> np.ndarray:
+    """Weights as int64; slayer stores whole numbers as float32, anything else is not a chip's weight."""
+    values = np.asarray(values)
+    if values.dtype.kind == "f":
+        # beyond 2**31 no chip weight, and the cast to int64 would be undefined
+        wrong = ~np.isfinite(values) | (values != np.round(values)) | (np.abs(values) >= 2.0 ** 31)
+        if np.any(wrong):
+            bad = values[wrong].reshape(-1)[0]
+            raise TargetError(f"{where}: weight {bad} is not a whole number within 2**31 (netx weights are integers)")
+    elif values.dtype.kind not in "iub":
+        raise TargetError(f"{where}: weights of dtype {values.dtype} (netx weights are integers)")
+    return values.astype(np.int64)
+
+
+def _first_input_shape(where: str, kind: str, weight: np.ndarray, out_shape: tuple[int, ...],
+                       given: tuple[int, ...] | None) -> tuple[int, ...]:
+    """The input shape of a file without an input layer: given, or a dense layer's weight width."""
+    if kind == "dense":
+        n_in = weight.size // max(int(np.prod(out_shape)), 1)
+        if given is not None and int(np.prod(given)) != n_in:
+            raise TargetError(f"{where}: the first dense layer takes {n_in} inputs, the input shape given "
+                              f"{list(given)} holds {int(np.prod(given))}")
+        return given or (n_in,)
+    if given is None:
+        raise TargetError(f"{where}: the file has no input layer to give the input shape of this conv layer; "
+                          f"pass it as --input-shape C,H,W (lava-dl: netx.hdf5.Network(input_shape=(x, y, f)))")
+    if len(given) != 3:
+        raise TargetError(f"{where}: a conv layer needs an input shape C,H,W; given {list(given)}")
+    return given
 
 
 def _full_bias(bias: np.ndarray | None, out_shape: tuple[int, ...]) -> np.ndarray | None:

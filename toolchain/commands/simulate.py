@@ -12,6 +12,7 @@ from pathlib import Path
 
 from toolchain.commands.options import (HelpFormatter, add_limit, add_output_file, add_splits, output_file,
                                        parse_splits, renamed)
+from toolchain.commands.export import add_semantics_argument
 from toolchain.errors import ToolchainError
 from toolchain.executor import add_executor_arguments, executor_from_args
 
@@ -53,21 +54,57 @@ def register(subparsers) -> None:
     p.add_argument("--chunk-samples", type=int, default=DEFAULT_CHUNK_SAMPLES,
                    help="samples per task: chunks are simulated apart (in parallel with --workers or "
                         "--executor ray) and merged into the record one run would give")
+    p.add_argument("--dt", type=float, default=None,
+                   help="seconds per timestep, checked against the export's (a contradiction is refused)")
+    p.add_argument("--input-shape", default=None, metavar="C,H,W",
+                   help="input shape of a lava-dl netx file without an input layer, as netx.hdf5.Network("
+                        "input_shape=...) takes it but in [C, H, W] order (default: from --input's spikes)")
+    p.add_argument("--reset-interval", type=int, default=None, metavar="N",
+                   help="run a netx file as lava-dl's netx.hdf5.Network(reset_interval=N) does: every layer's "
+                        "state cleared every N steps, layer k at phase k + 1 (LIFReset), so samples can stream "
+                        "back to back (an export directory states its own)")
+    add_semantics_argument(p)
     add_executor_arguments(p, workers_default="1")
     p.set_defaults(func=run)
 
 
-def _inputs_from_npz(path: Path) -> dict:
+def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None) -> dict:
+    """{'input': (spikes [N, T, *input_shape], labels [N] or None)} from an .npz; ToolchainError naming
+    the file and what is wrong (not an .npz, damaged, wrong dtype, shape or values)."""
+    import zipfile
+
     import numpy as np
 
     if not path.is_file():
         raise ToolchainError(f"{path} does not exist")
-    with np.load(path) as data:
-        key = "input" if "input" in data.files else ("spikes" if "spikes" in data.files else None)
-        if key is None:
-            raise ToolchainError(f"{path}: no 'input' array (have {data.files})")
-        labels = data["labels"] if "labels" in data.files else None
-        return {"input": (data[key], labels)}
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ToolchainError(f"{path}: not an .npz archive (a single .npy array); save the spikes with "
+                                 f"numpy.savez(path, input=..., labels=...)")
+        with loaded as data:
+            key = "input" if "input" in data.files else ("spikes" if "spikes" in data.files else None)
+            if key is None:
+                raise ToolchainError(f"{path}: no 'input' array (have {data.files})")
+            spikes = data[key]
+            labels = data["labels"] if "labels" in data.files else None
+    except ToolchainError:
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zipfile.LargeZipFile) as exc:
+        raise ToolchainError(f"{path}: not a readable .npz archive of spike arrays "
+                             f"({type(exc).__name__}: {exc})") from None
+    if spikes.dtype.kind not in "biuf":
+        raise ToolchainError(f"{path}: 'input' has dtype {spikes.dtype}; spikes are bool or 0/1 numbers")
+    if input_shape is not None and (spikes.ndim != len(input_shape) + 2 or tuple(spikes.shape[2:]) != tuple(input_shape)):
+        raise ToolchainError(f"{path}: 'input' has shape {list(spikes.shape)}, spikes that do not fit the "
+                             f"export, which takes [N, T, {', '.join(map(str, input_shape))}]")
+    if spikes.size and not np.isin(spikes, (0, 1)).all():
+        raise ToolchainError(f"{path}: 'input' holds values other than 0 and 1 (e.g. {spikes[~np.isin(spikes, (0, 1))][0]}); "
+                             f"it must be binary spikes")
+    if labels is not None and (labels.dtype.kind not in "biu" or labels.shape != spikes.shape[:1]):
+        raise ToolchainError(f"{path}: 'labels' must be {spikes.shape[0]} whole numbers, got dtype {labels.dtype} "
+                             f"shape {list(labels.shape)}")
+    return {"input": (spikes, labels)}
 
 
 def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) -> dict:
@@ -84,13 +121,14 @@ def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) ->
             for split in expand_splits(splits)}
 
 
-def input_sets(args: argparse.Namespace, data_config: dict | None) -> dict:
+def input_sets(args: argparse.Namespace, data_config: dict | None,
+               input_shape: tuple[int, ...] | None = None) -> dict:
     """The named input sets the command runs: the --data splits (a joint split as its parts) or the
     --input file, cut to --limit samples each."""
     if args.data:
         sets = _inputs_from_data(args.data, data_config, parse_splits(args.splits))
     else:
-        sets = _inputs_from_npz(Path(args.input))
+        sets = _inputs_from_npz(Path(args.input), input_shape)
     if args.limit:
         sets = {k: (x[:args.limit], None if y is None else y[:args.limit]) for k, (x, y) in sets.items()}
     return sets
@@ -152,21 +190,51 @@ def print_record(record) -> None:
             print(f"{label} per inference: {fig.value * unit[0]:.4g} {unit[1]} ({fig.kind}; {fig.source})")
 
 
+def parse_shape(text: str | None, flag: str = "--input-shape") -> tuple[int, ...] | None:
+    """'C,H,W' (or 'N') -> a tuple of positive ints; ToolchainError naming the flag otherwise."""
+    if text is None:
+        return None
+    try:
+        shape = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        shape = ()
+    if not shape or min(shape) < 1:
+        raise ToolchainError(f"{flag} {text!r}: give positive sizes separated by commas, e.g. 2,64,64")
+    return shape
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from hw_targets.registry import open_export
     from hw_targets.simulate import simulate
 
+    from hw_targets.deployment import verify_files
+    from hw_targets.semantics import check_recorded
+
     source = Path(args.source)
     if args.json:
         output_file(args.json, args.force)          # an existing record fails before the simulation
-    target, deployment = open_export(source)
-    sets = input_sets(args, deployment.data_config)
+    if args.reset_interval is not None and args.reset_interval < 0:
+        raise ToolchainError(f"--reset-interval {args.reset_interval}: must be 0 (never) or a positive step count")
+    input_shape = parse_shape(args.input_shape)
+    target, deployment = open_export(source, input_shape, args.reset_interval)
+    check_recorded(str(source), deployment.dt, deployment.semantics, args.dt, args.semantics)
+    print(f"{source}: dt {deployment.dt or args.dt} s per step, semantics {deployment.semantics or args.semantics or 'nir'}")
+    if source.is_dir():
+        note = verify_files(source, deployment)
+        if note:
+            print(note)
+    sets = input_sets(args, deployment.data_config, deployment.input_shape)
+    if input_shape is None and source.is_file() and args.input:
+        # a file that may state no input shape takes the spikes' own; a file that states one checks it
+        input_shape = tuple(int(s) for s in next(iter(sets.values()))[0].shape[2:])
+        target, deployment = open_export(source, input_shape, args.reset_interval)
     with executor_from_args(args, default_workers=1) as executor:
         def map_chunks(task, chunks):
             return executor.map(task, chunks, desc="simulate chunks", progress=len(chunks) > 1)
-        simulation = simulate(source, sets, args.preset, chunk_samples=args.chunk_samples, map_chunks=map_chunks)
+        simulation = simulate(source, sets, args.preset, chunk_samples=args.chunk_samples, map_chunks=map_chunks,
+                              input_shape=input_shape, reset_interval=args.reset_interval)
     add_metrics(simulation, sets)
     record = simulation.record
     record.extra["data"] = args.data or args.input
@@ -174,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
     print_record(record)
     if args.reference_check > 0:
         spikes = np.concatenate([x for x, _ in sets.values()])[:args.reference_check]
-        check = target.check_reference(source, spikes)
+        check = target.check_reference(source, spikes, deployment)
         record.extra["reference_check"] = {"reference": check.reference, "identical": check.identical,
                                            "samples": check.samples, **check.details}
         print(check.summary)
