@@ -127,10 +127,29 @@ def _h5_payload_ranges(raw: bytes) -> list[tuple[int, int]]:
     return [r for r in ranges if r[1] > 0]
 
 
+def _zip_payload_ranges(raw: bytes) -> list[tuple[int, int]]:
+    """(offset, size) of the stored bytes of a torch checkpoint's pickle and tensors: torch aligns its
+    records with padding that no reader looks at, so a flip there changes nothing to detect."""
+    import struct
+    import zipfile
+
+    ranges = []
+    with zipfile.ZipFile(io.BytesIO(raw)) as archive:
+        members = archive.infolist()
+        if any(info.filename.endswith("data.pkl") for info in members):
+            # tensors and the pickle only: torch also stores a random serialization id it never checks
+            members = [i for i in members if i.filename.endswith("data.pkl") or "/data/" in i.filename]
+        for info in members:
+            name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26:info.header_offset + 30])
+            start = info.header_offset + 30 + name_len + extra_len
+            ranges.append((start, info.compress_size))
+    return [r for r in ranges if r[1] > 0]
+
+
 def flip(raw: bytes, rng: np.random.Generator, h5_payload: bool) -> bytes:
     data = bytearray(raw)
-    if h5_payload:
-        ranges = _h5_payload_ranges(raw)
+    if h5_payload or raw[:4] == b"PK\x03\x04":
+        ranges = _h5_payload_ranges(raw) if h5_payload else _zip_payload_ranges(raw)
         offset, size = ranges[int(rng.integers(len(ranges)))]
         positions = offset + rng.integers(0, size, size=2)
     else:
@@ -246,27 +265,27 @@ def cases(files: dict[str, Path], tmp: Path, copies: int) -> list[tuple[str, str
                 [lambda p: ["export", str(p), "--target", "loihi", "--semantics", "sinabs", "--out", o(p)],
                  lambda p: ["export", str(p), "--target", "truenorth", "--semantics", "sinabs", "--out", o(p)]]),
         "netx": (files["netx"], lambda r, g: wrong_h5(r, g, netx_names), False,
-                 [lambda p: ["simulate", str(p), "--input", str(files["netx_spikes"]), "--out", o(p) + ".json"]]),
+                 [lambda p: ["simulate", str(p), "--input", str(files["netx_spikes"]), "--json", o(p) + ".json"]]),
         "data": (files["data"], lambda r, g: wrong_h5(r, g, data_names), True,
                  [lambda p: ["data", "stats", str(p), "--json", o(p) + ".json"],
-                  lambda p: ["data", "show", str(p), "--out", o(p) + ".png"],
-                  lambda p: ["evaluate", str(files["checkpoint"]), "--data", str(p), "--out", o(p) + ".json"],
-                  lambda p: ["simulate", str(files["ck_loihi"]), "--data", str(p), "--out", o(p) + ".json"],
+                  lambda p: ["data", "show", str(p), "--png", o(p) + ".png"],
+                  lambda p: ["evaluate", str(files["checkpoint"]), "--data", str(p), "--json", o(p) + ".json"],
+                  lambda p: ["simulate", str(files["ck_loihi"]), "--data", str(p), "--json", o(p) + ".json"],
                   lambda p: ["train", "--model", "snn-deployable", "--data", str(p), "--epochs", "1", "--channels",
                              "2", "--hidden", "8", "--downsample", "1", "--no-augment", "--no-calibrate",
                              "--no-precise-bn", "--grid-epochs", "0", "--threads", "1", "--out", o(p)]]),
         "checkpoint": (files["checkpoint"], _wrong_checkpoint, False,
                        [lambda p: ["export", str(p), "--target", "nir", "--out", o(p)],
                         lambda p: ["export", str(p), "--target", "truenorth", "--out", o(p)],
-                        lambda p: ["evaluate", str(p), "--data", str(files["data"]), "--out", o(p) + ".json"],
+                        lambda p: ["evaluate", str(p), "--data", str(files["data"]), "--json", o(p) + ".json"],
                         lambda p: ["baseline", str(p), "--runs", "1", "--warmup", "0", "--batch", "1",
-                                   "--out", o(p) + ".json"]]),
+                                   "--json", o(p) + ".json"]]),
         "spikes": (files["spikes"], lambda r, g: wrong_npz(r, g, spikes_shape), False,
-                   [lambda p: ["simulate", str(files["pool_loihi"]), "--input", str(p), "--out", o(p) + ".json"],
-                    lambda p: ["simulate", str(files["pool_truenorth"]), "--input", str(p), "--out", o(p) + ".json"]]),
+                   [lambda p: ["simulate", str(files["pool_loihi"]), "--input", str(p), "--json", o(p) + ".json"],
+                    lambda p: ["simulate", str(files["pool_truenorth"]), "--input", str(p), "--json", o(p) + ".json"]]),
         "preset": (files["preset"], wrong_preset, False,
                    [lambda p: ["simulate", str(files["pool_loihi"]), "--input", str(files["spikes"]), "--preset",
-                               str(p), "--out", o(p) + ".json"]]),
+                               str(p), "--json", o(p) + ".json"]]),
     }
     for kind, (source, wrong, payload, argvs) in readers.items():
         for damage in DAMAGES:
@@ -283,7 +302,7 @@ def cases(files: dict[str, Path], tmp: Path, copies: int) -> list[tuple[str, str
                     path = make(f"{target}:{name}", source, damage, copy, wrong, in_dir=export_dir)
                     out.append((f"{target}:{name}", damage, path,
                                 lambda p: ["simulate", str(p.parent), "--input", str(files["spikes"]),
-                                           "--out", o(p) + ".json"]))
+                                           "--json", o(p) + ".json"]))
     return out
 
 

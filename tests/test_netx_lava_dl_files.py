@@ -92,7 +92,7 @@ def test_simulate_command_runs_a_lava_dl_file_with_its_spike_counts(tmp_path, ca
     spikes, ref = _spikes(tmp_path, "slayer_conv")
     out = tmp_path / "record.json"
     assert main(["simulate", str(FIXTURES / "slayer_conv.net"), "--input", str(spikes), *shape_flag,
-                 "--reset-interval", str(RESET), "--out", str(out)]) == 0
+                 "--reset-interval", str(RESET), "--json", str(out)]) == 0
     layers = json.loads(out.read_text())["layers"]
     n = ref["input"].shape[0]
     assert [round(layer["spikes_out"] * n) for layer in layers] == [int(ref[f"reset_s{k}"].sum()) for k in range(4)]
