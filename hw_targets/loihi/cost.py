@@ -23,6 +23,7 @@ from hw_targets.loihi.chip import LoihiPreset
 from hw_targets.loihi.layers import QNetwork
 from hw_targets.loihi.mapping import Mapping, core_position
 from hw_targets.loihi.simulator import LayerActivity
+from hw_targets.loihi.tally import LayerTotals, Tally, reference_totals
 from hw_targets.target import Cost, Meter
 
 PJ = 1e-12
@@ -52,6 +53,8 @@ class LoihiMeter(Meter):
         self._work = None
         self._route = None
         self._cache: dict = {}
+        x, y, _ = core_position(np.arange(cores), mapping.chip)
+        self.tiles = len(set(zip(x.tolist(), y.tolist())))
 
     # -------------------------------------------------------------- per batch
     def begin_batch(self, n: int) -> None:
@@ -61,13 +64,11 @@ class LoihiMeter(Meter):
         self._n = n
 
     def _layer_matrices(self, k: int):
-        """Cached per layer: neuron -> core one-hot [n_out, cores] and route matrix [n_in, 5 + classes]."""
+        """Cached per layer: route matrix [n_in, 5 + classes] (messages, local, hops, one-hot of each
+        preset's route-time class) with the classes' first column and times, and synapse counts [n_in, cores]."""
         if k in self._cache:
             return self._cache[k]
-        lm, routes = self.mapping.layers[k], self.mapping.routes[k]
-        n_out = len(lm.core_of)
-        onehot = sp.csr_matrix((np.ones(n_out, np.float32), (np.arange(n_out), lm.core_of - lm.first_core)),
-                               shape=(n_out, lm.cores))
+        routes = self.mapping.routes[k]
         cols = [routes.messages, routes.local, routes.hops_ew, routes.hops_ns, routes.hops_chip]
         route_classes = []
         for p in self.presets:
@@ -75,29 +76,39 @@ class LoihiMeter(Meter):
                         + routes.max_chip * p.chip_hop_ns + p.message_ns * (routes.messages > 0))
             values, which = np.unique(route_ns, return_inverse=True)
             route_classes.append((len(cols), values))
-            onehot_r = np.zeros((route_ns.size, values.size))
-            onehot_r[np.arange(route_ns.size), which] = 1.0
+            onehot_r = np.zeros((route_ns.size, values.size), np.int64)
+            onehot_r[np.arange(route_ns.size), which] = 1
             cols += list(onehot_r.T)
-        matrix = np.stack(cols, axis=1).astype(np.float32)
-        counts = lm.counts.astype(np.float32).tocsr()
-        self._cache[k] = (onehot, matrix, route_classes, counts)
+        matrix = np.stack(cols, axis=1).astype(np.int64)
+        self._cache[k] = (matrix, route_classes, self.mapping.layers[k].counts)
         return self._cache[k]
 
+    def tally(self, k: int) -> Tally:
+        """What layer k's run must sum for this meter: per input spike its synapses per core and its
+        routes (`_layer_matrices`' columns), per neuron its core."""
+        key = ("tally", k)
+        if key not in self._cache:
+            matrix, _, counts = self._layer_matrices(k)
+            lm = self.mapping.layers[k]
+            inputs = sp.hstack([counts.astype(np.int64), sp.csr_matrix(matrix)], format="csr")
+            self._cache[key] = Tally.build(inputs, lm.core_of - lm.first_core)
+        return self._cache[key]
+
+    def tallies(self) -> list[Tally]:
+        return [self.tally(k) for k in range(len(self.net.layers))]
+
     def observe(self, k: int, act: LayerActivity) -> None:
+        """Count layer k of a reference run from its activity arrays."""
+        self.add(k, reference_totals(self.tally(k), act))
+
+    def add(self, k: int, totals: LayerTotals) -> None:
+        """Count layer k of a batch from the per-step sums of its tally (either simulator)."""
         layer, lm = self.net.layers[k], self.mapping.layers[k]
-        onehot, matrix, route_classes, counts = self._layer_matrices(k)
-        steps, n = act.spikes_out.shape[:2]
-        # spikes are sparse: products through CSR matrices cost in proportion to the spikes
-        s_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1), dtype=np.float32)
-        syn_core = np.asarray((s_in @ counts).toarray(), np.float64).reshape(steps, n, lm.cores)
-        routed = np.asarray(s_in @ matrix, np.float64).reshape(steps, n, -1)
-        if act.active.all():
-            active_core = np.broadcast_to(lm.neurons.astype(np.float64), (steps, n, lm.cores))
-        else:
-            active = sp.csr_matrix(act.active.reshape(steps * n, -1), dtype=np.float32)
-            active_core = np.asarray((active @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
-        s_out = sp.csr_matrix(act.spikes_out.reshape(steps * n, -1), dtype=np.float32)
-        spikes_core = np.asarray((s_out @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
+        _, route_classes, _ = self._layer_matrices(k)
+        syn_core = totals.inputs[:, :, :lm.cores].astype(np.float64)
+        routed = totals.inputs[:, :, lm.cores:].astype(np.float64)
+        active_core = totals.active.astype(np.float64)
+        spikes_core = totals.spikes.astype(np.float64)
         inactive_core = lm.neurons[None, None, :] - active_core
         acc = self.layer[k]
         acc["synaptic_operations"] += syn_core.sum(axis=(1, 2))
@@ -119,12 +130,10 @@ class LoihiMeter(Meter):
             np.maximum(self._route[p.name], longest, out=self._route[p.name])
 
     def end_batch(self) -> None:
-        tiles = len({tuple(int(v) for v in xy) for xy in zip(*core_position(np.arange(self.mapping.total_cores),
-                                                                             self.mapping.chip)[:2])})
         for p in self.presets:
             compute = self._work[p.name].max(axis=2)                          # [steps, n] ns
             route = self._route[p.name]
-            barrier = barrier_ns(p, tiles)
+            barrier = barrier_ns(p, self.tiles)
             per_sample = (compute + route).sum(axis=0) + barrier * self.steps
             self.latency_s[p.name].extend((per_sample * NS).tolist())
             self.latency_parts[p.name] += np.array([compute.sum(), route.sum(), barrier * self.steps * self._n]) * NS

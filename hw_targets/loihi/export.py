@@ -13,8 +13,10 @@ The network that is mapped, saved and later simulated is the one Lava reads from
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tabulate import tabulate
@@ -30,6 +32,9 @@ from hw_targets.loihi.netx import read_netx, write_netx
 from hw_targets.loihi.quantize import quantization_report, quantize_graph
 from hw_targets.loihi.target import NETX_FILE
 
+if TYPE_CHECKING:
+    from hw_targets.loihi.fast import FastNetwork
+
 MAPPING_FILE = "mapping.json"
 SUMMARY_FILE = "mapping.txt"
 MAPPING_FORMAT = "snn-deploy/loihi-mapping"
@@ -43,6 +48,13 @@ class LoihiNetwork:
 
     net: QNetwork
     mapping: Mapping
+
+    @functools.cached_property
+    def compiled(self) -> FastNetwork:
+        """The network in the compiled simulator's layout (hw_targets.loihi.fast), built on first use."""
+        from hw_targets.loihi.fast import FastNetwork
+
+        return FastNetwork(self.net)
 
     @property
     def input_shape(self) -> tuple[int, ...]:

@@ -208,6 +208,8 @@ def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_ac
         v += u
         if t >= onset:
             v += bias
+        if not int32_safe:                            # Lava adds v in int32 too
+            v = _int32(v)
         # Lava clips v to +-(2^23 - 1) before the threshold test. The upper clip cannot change a result:
         # any v above it exceeds vth << 6 <= 2^23 - 64, spikes and is reset to 0. So only the lower one.
         np.maximum(v, -UV_MAX + 1, out=v)

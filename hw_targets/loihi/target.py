@@ -53,10 +53,15 @@ class LoihiTarget(Target):
         return LoihiMeter(network.net, network.mapping, list(presets), run_steps(network.net, timesteps))
 
     def run(self, network: LoihiNetwork, spikes: np.ndarray, meter: LoihiMeter) -> np.ndarray:
+        from hw_targets.loihi import fast
         from hw_targets.loihi.simulator import aligned_output, simulate
 
         meter.begin_batch(spikes.shape[1])
-        out, _ = simulate(network.net, spikes, observe=meter.observe)
+        if fast.enabled() and fast.unsupported(network.net) is None:
+            out, _ = fast.simulate(network.compiled, spikes, tallies=meter.tallies(),
+                                   on_layer=lambda k, layer_run: meter.add(k, layer_run.totals))
+        else:
+            out, _ = simulate(network.net, spikes, observe=meter.observe)
         meter.end_batch()
         return aligned_output(network.net, out, spikes.shape[0])
 
