@@ -17,9 +17,9 @@ A chunk holds whole batches, so every sample is simulated in the batch it has in
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +56,7 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     chunk_samples: samples per chunk (None: one chunk), a multiple of BATCH; map_chunks: runs
     `simulate_chunk` on every chunk and returns the results in order (None: here, one after the other).
     """
-    target, deployment = open_export(source)
-    network = target.load(Path(source), deployment)
+    target, deployment, network = load_export(source)
     deployment = deployment.fitted(network.input_shape, network.output_size)
     spikes = {name: _checked_spikes(x, deployment, name) for name, (x, _) in inputs.items()}
     labels = {name: _checked_labels(y, len(spikes[name]), name) for name, (_, y) in inputs.items()}
@@ -70,7 +69,7 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     if map_chunks is None:
         results = [_run_chunk(target, network, deployment, preset, chunk, progress, source) for chunk in chunks]
     else:
-        results = list(map_chunks(partial(simulate_chunk, str(Path(source).resolve()), preset), chunks))
+        results = list(map_chunks(functools.partial(simulate_chunk, str(Path(source).resolve()), preset), chunks))
     record = merge_records([chunk_record for chunk_record, _ in results])
     output = np.concatenate([chunk_output for _, chunk_output in results], axis=1)
     counts = readout.vote_counts(output, deployment.vote_size, n_classes, deployment.readout)
@@ -88,6 +87,21 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     return Simulation(record=record, predictions=predictions, scores=split_scores, output=output)
 
 
+def load_export(source: str | Path) -> tuple[Target, Deployment, Network]:
+    """Target, deployment record and loaded network of an export; the last one loaded is kept for the
+    process while its files are unchanged, so that the chunks of a run load (and map, for a foreign file)
+    once per process, not once per chunk."""
+    path = Path(source).resolve()
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    return _load_export(str(path), tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in files if f.is_file()))
+
+
+@functools.lru_cache(maxsize=1)
+def _load_export(source: str, stamp: tuple) -> tuple[Target, Deployment, Network]:
+    target, deployment = open_export(source)
+    return target, deployment, target.load(Path(source), deployment)
+
+
 def split_samples(spikes: np.ndarray, chunk_samples: int, batch: int = BATCH) -> list[np.ndarray]:
     """Consecutive chunks of `chunk_samples` samples (the last may be shorter), as views of spikes."""
     if chunk_samples < 1 or chunk_samples % batch:
@@ -98,8 +112,7 @@ def split_samples(spikes: np.ndarray, chunk_samples: int, batch: int = BATCH) ->
 
 def simulate_chunk(source: str, preset: str | Path | None, spikes: np.ndarray) -> Chunk:
     """One chunk of checked spikes bool [n, T, ...] on the export at `source`: a task for an executor."""
-    target, deployment = open_export(source)
-    network = target.load(Path(source), deployment)
+    target, deployment, network = load_export(source)
     return _run_chunk(target, network, deployment.fitted(network.input_shape, network.output_size), preset,
                       spikes, False, source)
 

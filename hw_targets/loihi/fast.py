@@ -125,7 +125,11 @@ class CompiledLayer:
         tally last used, since a meter hands the same tally to every batch."""
         if self._tally is None or self._tally[0] is not tally:
             inputs = tally.inputs[self.in_perm].tocsr()
-            tin = (inputs.indptr.astype(np.uint64), inputs.indices.astype(np.uint64), inputs.data.astype(np.int64))
+            # narrow types: the rows are read once per input spike, and their bytes, not the adds, cost
+            col = np.uint16 if inputs.shape[1] <= 2 ** 16 else np.uint32
+            val = np.int32 if inputs.nnz == 0 or np.abs(inputs.data).max() < 2 ** 31 else np.int64
+            tin = (inputs.indptr.astype(np.uint32 if inputs.nnz < 2 ** 32 else np.uint64), inputs.indices.astype(col),
+                   inputs.data.astype(val))
             self._tally = (tally, tin, self.group_bounds(tally))
         return self._tally[1], self._tally[2]
 

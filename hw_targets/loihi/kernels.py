@@ -69,8 +69,8 @@ if numba is not None:
     def _tally_inputs(idx, cnt, tin_ptr, tin_col, tin_val, tally):
         for p in range(cnt):
             i = idx[p]
-            for j in range(tin_ptr[i], tin_ptr[i + U(1)]):
-                tally[tin_col[j]] += tin_val[j]
+            for j in range(U(tin_ptr[i]), U(tin_ptr[i + U(1)])):
+                tally[U(tin_col[j])] += tin_val[j]
 
     @njit(inline="always", cache=True)
     def _scatter(kind, idx, cnt, acc, w, dest, ytab_ptr, ytab, xtab_ptr, xtab, in_hwc, cin, hin, win, cg, og,
@@ -163,11 +163,11 @@ if numba is not None:
                 if counting:
                     for g in range(groups):
                         if bias_on:                # a bias makes every compartment update
-                            act_acc[t, n, g] += gbounds[g + 1] - gbounds[g]
+                            act_acc[t, n, g] += np.int64(gbounds[g + 1] - gbounds[g])
                         else:
                             c = 0
                             for m in range(gbounds[g], gbounds[g + 1]):
-                                c += (acc[m] != 0) | (u[m] != 0) | (v[m] != 0)
+                                c += (np.int64(acc[m]) | u[m] | v[m]) != 0
                             act_acc[t, n, g] += c
                 on = np.int32(1 if bias_on else 0)
                 s_row = spikes_out[t, n]

@@ -47,17 +47,19 @@ class LayerTotals:
                    np.zeros((steps, n, groups), np.int64))
 
 
-def _group_sums(flags: np.ndarray, onehot: sp.csr_matrix) -> np.ndarray:
+def _group_sums(flags: np.ndarray, tally: Tally) -> np.ndarray:
+    """Per step and sample, the True entries of flags bool [S, N, n] in each group: int64 [S, N, G]."""
     steps, n = flags.shape[:2]
-    rows = sp.csr_matrix(flags.reshape(steps * n, -1), dtype=np.int64)
-    return np.asarray((rows @ onehot).toarray(), np.int64).reshape(steps, n, -1)
+    order = np.argsort(tally.groups, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(tally.group_sizes)[:-1]])
+    counts = np.add.reduceat(flags.reshape(steps * n, -1)[:, order].view(np.uint8), starts, axis=1, dtype=np.int64)
+    counts[:, tally.group_sizes == 0] = 0                  # reduceat gives the next element for empty groups
+    return counts.reshape(steps, n, -1)
 
 
 def reference_totals(tally: Tally, act: LayerActivity) -> LayerTotals:
     """The tally's sums from a layer's activity bool [S, N, n] (spikes in, active, spikes out)."""
     steps, n = act.spikes_out.shape[:2]
-    onehot = sp.csr_matrix((np.ones(tally.groups.size, np.int64), (np.arange(tally.groups.size), tally.groups)),
-                           shape=(tally.groups.size, tally.group_sizes.size))
     spikes_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1), dtype=np.int64)
     inputs = np.asarray((spikes_in @ tally.inputs).toarray(), np.int64).reshape(steps, n, -1)
-    return LayerTotals(inputs, _group_sums(act.active, onehot), _group_sums(act.spikes_out, onehot))
+    return LayerTotals(inputs, _group_sums(act.active, tally), _group_sums(act.spikes_out, tally))
