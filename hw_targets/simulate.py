@@ -133,10 +133,14 @@ def _checked_spikes(inputs: np.ndarray, deployment: Deployment, name: str) -> np
     if x.ndim < 3 or int(np.prod(x.shape[2:])) != int(np.prod(shape)):
         raise TargetError(f"inputs {name!r} of shape {list(x.shape)} do not fit the network, which expects "
                           f"[N, T, {', '.join(map(str, shape))}]")
-    if x.size and not np.all((x == 0) | (x == 1)):
+    x = x.reshape(x.shape[0], x.shape[1], *shape)
+    if x.dtype == bool:
+        return x
+    # unsigned 0/1 data is binary iff its maximum is 1, one pass; then a byte array is its own bool view
+    if x.size and not (x.max() <= 1 if x.dtype.kind == "u" else np.all((x == 0) | (x == 1))):
         raise TargetError(f"inputs {name!r} must be binary spikes (0/1): {deployment.target} takes spike input "
                           f"(use a binary input encoding)")
-    return x.reshape(x.shape[0], x.shape[1], *shape) != 0
+    return x.view(bool) if x.dtype.itemsize == 1 and x.dtype.kind == "u" else x != 0
 
 
 def _checked_labels(labels: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

@@ -82,7 +82,11 @@ class CompiledLayer:
         self.acc_proto = np.zeros(layer.n_out, acc_dtype)
         self.ytab_ptr = self.xtab_ptr = np.zeros(1, np.uint64)
         self.ytab = self.xtab = np.zeros((0, 2), np.uint64)
-        self.geometry = (False, *map(np.uint64, (1, 1, 1, 1, 1, 1, 1)))   # in_hwc, cin, hin, win, cg, og, wo, cout
+        # conv: (channel, row, column) of every input position, first output channel of each input channel's
+        # group, output channels per group, output channels
+        self.decode = (np.zeros(0, np.uint16),) * 3
+        self.gbase = np.zeros(0, np.uint64)
+        self.og = self.cout = np.uint64(1)
         self.dest = np.zeros(0, np.uint64)
         self.w = np.zeros((0, 1, 1, 0), acc_dtype)
         self.perm = _channels_last(layer.output_shape) if len(layer.output_shape) == 3 else np.arange(layer.n_out)
@@ -113,12 +117,21 @@ class CompiledLayer:
         hwc = np.array_equal(self.in_perm, _channels_last(layer.input_shape))
         if not (hwc or self.in_identity):
             raise ValueError(f"layer {layer.name!r}: conv input must come in [C, H, W] or [H, W, C] order")
-        self.geometry = (hwc, *map(np.uint64, (cin, h, w, cg, og, wo, cout)))
+        index = np.arange(cin * h * w)
+        c, y, x = ((index % cin, index // cin // w, index // cin % w) if hwc else
+                   (index // (h * w), index // w % h, index % w))
+        dtype = np.uint16 if max(cin, h, w) < 2 ** 16 else np.uint32
+        self.decode = (c.astype(dtype), y.astype(dtype), x.astype(dtype))
+        self.gbase = ((np.arange(cin) // cg) * og).astype(np.uint64)
+        self.og, self.cout = np.uint64(og), np.uint64(cout)
         # weight of input channel c (global), offset (ky, kx), output channel o of c's group: [Cin, kh, kw, Cout/g]
         wt = np.asarray(layer.weight, np.int64).reshape(g, og, cg, kh, kw).transpose(0, 2, 3, 4, 1)
         self.w = np.ascontiguousarray(wt.reshape(cin, kh, kw, og)).astype(acc_dtype)
+        # per input row (column): the kernel rows (columns) and the accumulator offsets of the outputs it reaches
         self.ytab_ptr, self.ytab = _offset_table(h, ho, kh, layer.stride[0], layer.padding[0], layer.dilation[0])
         self.xtab_ptr, self.xtab = _offset_table(w, wo, kw, layer.stride[1], layer.padding[1], layer.dilation[1])
+        self.ytab[:, 1] *= np.uint64(wo * cout)
+        self.xtab[:, 1] *= np.uint64(cout)
 
     def _tally_arrays(self, tally: Tally) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
         """The tally's input rows in the input's order (CSR arrays) and its group bounds; kept for the
@@ -169,8 +182,8 @@ class CompiledLayer:
             sums = (_NO_SUMS, _NO_SUMS, _NO_SUMS)
         trace = NeuronTrace(np.zeros((steps, n, n_out), np.int64), np.zeros((steps, n, n_out), np.int64)) \
             if record else None
-        args = (self.kind, self.delay, spikes_in, self.w, self.dest, self.ytab_ptr, self.ytab, self.xtab_ptr,
-                self.xtab, *self.geometry, self.weight_exp, self.wraps, a_pre, self.acc_proto, self.cu, self.cv,
+        args = (self.kind, self.delay, spikes_in, self.w, self.dest, self.gbase, self.ytab_ptr, self.ytab,
+                self.xtab_ptr, self.xtab, *self.decode, self.og, self.cout, self.weight_exp, self.wraps, a_pre, self.acc_proto, self.cu, self.cv,
                 self.vth, self.bias, min(self.bias_onset, steps), self.reset_interval, self.reset_offset, *tin,
                 gbounds, spikes_out, *sums, trace.u if record else _NO_SUMS, trace.v if record else _NO_SUMS)
         threads.over_samples(n, lambda first, last: kernels.run_layer(first, last, *args))

@@ -73,8 +73,8 @@ if numba is not None:
                 tally[U(tin_col[j])] += tin_val[j]
 
     @njit(inline="always", cache=True)
-    def _scatter(kind, idx, cnt, acc, w, dest, ytab_ptr, ytab, xtab_ptr, xtab, in_hwc, cin, hin, win, cg, og,
-                 wo, cout):
+    def _scatter(kind, idx, cnt, acc, w, dest, gbase, ytab_ptr, ytab, xtab_ptr, xtab, dec_c, dec_y, dec_x, og,
+                 cout):
         """acc += the weights of the input spikes idx[:cnt]."""
         if kind == IDENTITY:
             for p in range(cnt):
@@ -89,27 +89,23 @@ if numba is not None:
         else:
             for p in range(cnt):
                 i = idx[p]
-                if in_hwc:
-                    c = i % cin
-                    yx = i // cin
-                else:
-                    c = i // (hin * win)
-                    yx = i - c * (hin * win)
-                y = yx // win
-                x = yx - y * win
-                base_o = (c // cg) * og
+                c = U(dec_c[i])                    # (channel, row, column) of input i from tables: no divisions
+                y = U(dec_y[i])
+                x = U(dec_x[i])
+                base_o = gbase[c]
+                x_first, x_last = xtab_ptr[x], xtab_ptr[x + U(1)]
                 for pp in range(ytab_ptr[y], ytab_ptr[y + U(1)]):
                     ky = ytab[pp, U(0)]
-                    row_o = ytab[pp, U(1)] * wo
-                    for q in range(xtab_ptr[x], xtab_ptr[x + U(1)]):
+                    row_base = ytab[pp, U(1)] + base_o
+                    for q in range(x_first, x_last):
                         kx = xtab[q, U(0)]
-                        base = (row_o + xtab[q, U(1)]) * cout + base_o
+                        base = row_base + xtab[q, U(1)]
                         for o in range(og):
                             acc[base + o] += w[c, ky, kx, o]
 
     @njit(nogil=True, cache=True)
-    def run_layer(first, last, kind, delay, spikes_in, w, dest, ytab_ptr, ytab, xtab_ptr, xtab, in_hwc, cin, hin,
-                  win, cg, og, wo, cout, weight_exp, wraps, a_pre, acc_proto, cu, cv, vth, bias, bias_onset,
+    def run_layer(first, last, kind, delay, spikes_in, w, dest, gbase, ytab_ptr, ytab, xtab_ptr, xtab, dec_c, dec_y,
+                  dec_x, og, cout, weight_exp, wraps, a_pre, acc_proto, cu, cv, vth, bias, bias_onset,
                   reset_interval, reset_offset, tin_ptr, tin_col, tin_val, gbounds, spikes_out, tin_acc, act_acc,
                   spk_acc, trace_u, trace_v):
         """Samples first..last-1 of one layer over all S steps: spikes_in bool [S, N, n_in] -> spikes_out
@@ -144,8 +140,8 @@ if numba is not None:
                 else:
                     if delay == 0:
                         acc[:] = 0
-                        _scatter(kind, idx, cnt, acc, w, dest, ytab_ptr, ytab, xtab_ptr, xtab, in_hwc, cin, hin,
-                                 win, cg, og, wo, cout)
+                        _scatter(kind, idx, cnt, acc, w, dest, gbase, ytab_ptr, ytab, xtab_ptr, xtab, dec_c, dec_y,
+                                 dec_x, og, cout)
                     if kind == DENSE:
                         if weight_exp > 0:
                             for m in range(n_out):
@@ -191,5 +187,5 @@ if numba is not None:
                         trace_v[t, n, m] = v[m]
                 if delay == 1 and not precomputed and t + 1 < steps:
                     acc[:] = 0
-                    _scatter(kind, idx, cnt, acc, w, dest, ytab_ptr, ytab, xtab_ptr, xtab, in_hwc, cin, hin,
-                             win, cg, og, wo, cout)
+                    _scatter(kind, idx, cnt, acc, w, dest, gbase, ytab_ptr, ytab, xtab_ptr, xtab, dec_c, dec_y,
+                             dec_x, og, cout)
