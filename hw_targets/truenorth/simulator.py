@@ -58,6 +58,7 @@ class CoreRun:
     neuron_updates_active: np.ndarray           # [L] neuron-ticks with at least one synaptic event
     neuron_updates: np.ndarray                  # [L] all neuron-ticks
     saturations: int = 0
+    potentials: np.ndarray | None = None        # int [N, M] after the last tick, when asked for
     extra: dict = field(default_factory=dict)
 
 
@@ -96,6 +97,7 @@ class CoreSimulator:
         # Neurons and axons are numbered layer after layer, so per-layer sums are segment sums.
         self.neuron_starts = np.searchsorted(net.neuron_layer, np.arange(self.L))
         self.axon_starts = np.searchsorted(self.axon_layer, np.arange(self.L))
+        self._compiled = None
 
     def _per_layer(self, values: np.ndarray, layer_of: np.ndarray) -> np.ndarray:
         starts = self.neuron_starts if layer_of is self.layer_of else self.axon_starts
@@ -103,8 +105,20 @@ class CoreSimulator:
             return np.zeros(self.L)
         return np.add.reduceat(values.astype(np.float64), starts)
 
-    def run(self, inputs: np.ndarray, record_layers: bool = False) -> CoreRun:
-        """inputs bool [N, T, n_in] -> CoreRun (counts summed over the N samples)."""
+    def run(self, inputs: np.ndarray, record_layers: bool = False, keep_potentials: bool = False) -> CoreRun:
+        """inputs bool [N, T, n_in] -> CoreRun (counts summed over the N samples): the compiled event-driven
+        loop where it applies (hw_targets.truenorth.fast), else the numpy reference. Both give the same run."""
+        from hw_targets.truenorth import fast
+
+        if fast.enabled() and fast.unsupported(self.net) is None:
+            if self._compiled is None:
+                self._compiled = fast.CompiledCores(self)
+            return self._compiled.run(inputs, record_layers, keep_potentials)
+        return self.run_reference(inputs, record_layers, keep_potentials)
+
+    def run_reference(self, inputs: np.ndarray, record_layers: bool = False,
+                      keep_potentials: bool = False) -> CoreRun:
+        """The numpy reference: every tick sparse products over the whole batch."""
         net = self.net
         inputs = np.asarray(inputs).astype(bool)
         n, t_steps = inputs.shape[:2]
@@ -166,7 +180,8 @@ class CoreSimulator:
         counts = np.bincount(self.layer_of, minlength=L).astype(np.float64)
         return CoreRun(layer_spikes=layers, output_spikes=out, ticks=ticks, synaptic_events=syn, spikes=spikes,
                        hops=hops, host_packets=host_packets, neuron_updates_active=active,
-                       neuron_updates=counts * ticks * n, saturations=saturations)
+                       neuron_updates=counts * ticks * n, saturations=saturations,
+                       potentials=v if keep_potentials else None)
 
 
 def simulate_cores(net: CoreNetwork, inputs: np.ndarray, record_layers: bool = True, seed: int = 0) -> CoreRun:
