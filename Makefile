@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test bench clean lava-env
+.PHONY: venv demo test bench clean lava-env ranc-sim
 
 venv: $(STAMP)
 
@@ -23,8 +23,9 @@ demo: $(STAMP)
 	$(VENV)/bin/snn-deploy demo --out runs/demo --force
 
 # loadgroup: the Ray tests (xdist_group "ray") share one pytest worker, hence one local Ray cluster.
-test: $(STAMP) lava-env
-	SNN_DEPLOY_LAVA_VENV='$(LAVA_VENV)' $(PY) -m pytest -n 2 --dist loadgroup -q tests
+test: $(STAMP) lava-env ranc-sim
+	SNN_DEPLOY_LAVA_VENV='$(LAVA_VENV)' SNN_DEPLOY_RANC_SIM="$$(test -x '$(RANC_SIM)' && echo '$(RANC_SIM)')" \
+	  $(PY) -m pytest -n 2 --dist loadgroup -q tests
 
 # Lava reference venv for the Loihi conformance tests (lava-nc/lava-dl need Python 3.10, numpy<2,
 # torch 2.3: about 3 GB of wheels). It lives outside the checkout, keyed by the pins, so every
@@ -46,6 +47,27 @@ lava-env:
 	  "$(LAVA_VENV).tmp.$$$$/bin/python" -c 'import lava.lib.dl.netx, lava.proc.lif.process' && \
 	  touch "$(LAVA_VENV).tmp.$$$$/.complete" && \
 	  { [ -f "$(LAVA_VENV)/.complete" ] && rm -rf "$(LAVA_VENV).tmp.$$$$" || { rm -rf "$(LAVA_VENV)"; mv "$(LAVA_VENV).tmp.$$$$" "$(LAVA_VENV)"; }; } ; \
+	fi
+
+# RANC (UA-RCL/RANC, C++, MIT), the external TrueNorth reference of the cross-check tests and the TrueNorth
+# benchmark, built from ../shared/ranc into a cache folder keyed by a hash of its sources (like the Lava
+# venv: every clone and CI run reuses it). SNN_DEPLOY_RANC_SIM=/path/to/ranc_sim uses a binary built elsewhere.
+RANC_SRC   ?= $(or $(SNN_DEPLOY_SHARED),$(CURDIR)/../shared)/ranc
+RANC_CACHE := $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/snn-deploy
+RANC_KEY    = $(shell find '$(RANC_SRC)' -type f 2>/dev/null | LC_ALL=C sort | xargs -r cat | sha256sum | cut -c1-12)
+RANC_SIM   ?= $(or $(SNN_DEPLOY_RANC_SIM),$(RANC_CACHE)/ranc-$(RANC_KEY)/ranc_sim)
+
+ranc-sim:
+	@if [ -x "$(RANC_SIM)" ]; then echo "RANC simulator ready: $(RANC_SIM)"; \
+	elif [ ! -f "$(RANC_SRC)/CMakeLists.txt" ]; then echo "ranc-sim: no RANC sources at $(RANC_SRC); RANC tests will be skipped"; \
+	elif ! command -v cmake >/dev/null || ! command -v g++ >/dev/null; then echo "ranc-sim: cmake or g++ missing; RANC tests will be skipped"; \
+	else \
+	  echo "ranc-sim: building $(RANC_SIM) from $(RANC_SRC)"; \
+	  tmp="$(RANC_CACHE)/ranc-build.tmp.$$$$" && rm -rf "$$tmp" && mkdir -p "$$tmp" && \
+	  cmake -S "$(RANC_SRC)" -B "$$tmp" -DCMAKE_BUILD_TYPE=Release >"$$tmp.log" 2>&1 && \
+	  cmake --build "$$tmp" -j 2 >>"$$tmp.log" 2>&1 && \
+	  mkdir -p "$$(dirname "$(RANC_SIM)")" && mv "$$tmp/ranc_sim" "$(RANC_SIM).tmp.$$$$" && mv "$(RANC_SIM).tmp.$$$$" "$(RANC_SIM)" && \
+	  rm -rf "$$tmp" "$$tmp.log" || { echo "ranc-sim: build failed (log: $$tmp.log); RANC tests will be skipped"; rm -rf "$$tmp"; }; \
 	fi
 
 bench: $(STAMP)

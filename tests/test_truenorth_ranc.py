@@ -1,7 +1,7 @@
 """Cross-check against the open RANC simulator (UA-RCL/RANC) when its binary is available.
 
-Build it from https://github.com/UA-RCL/RANC (simulator/: cmake .. && make) and point
-SNN_DEPLOY_RANC_SIM at `ranc_sim`; without it this test is skipped.
+`make test` builds it from ../shared/ranc (UA-RCL/RANC's simulator/) into ~/.cache/snn-deploy and points
+SNN_DEPLOY_RANC_SIM at `ranc_sim` (`make ranc-sim`); without a binary this test is skipped.
 """
 
 import os
@@ -23,7 +23,7 @@ def read_ranc_output(path, outputs: int) -> np.ndarray:
     return np.array([[int(v) for v in row[:outputs]] for row in rows], dtype=bool)
 
 
-@pytest.mark.skipif(not RANC, reason="set SNN_DEPLOY_RANC_SIM to a built RANC ranc_sim binary")
+@pytest.mark.skipif(not RANC, reason="set SNN_DEPLOY_RANC_SIM to a built RANC ranc_sim binary (make ranc-sim)")
 @pytest.mark.parametrize("seed", [0, 1, 3, 5])
 def test_ranc_gives_our_output_spikes(tmp_path, seed):
     net, _ = build_network(random_graph(seed, bias=bool(seed % 2)))
