@@ -1,10 +1,17 @@
 """Benchmark: TrueNorth core simulator speed on the mapped snn-truenorth network (measured wall time).
 
-Prints ticks/s and synaptic events/s of `CoreSimulator.run` on the deployable network mapped
-onto cores, and, as the baseline measured in the same run, the unmapped integer graph's
-reference simulator on the same inputs (ratio = core simulator / reference).
+Side by side in one run, on the same seeded input spikes of the deployable network mapped onto cores
+(3,124 cores with the model's seeded initial weights, or --checkpoint):
+- ours, compiled (`CoreSimulator.run`: hw_targets.truenorth.fast), at --batch (default 1): ticks/s
+  against the chip's real time (1 ms per tick), synaptic events/s;
+- ours, the numpy reference (`CoreSimulator.run_reference`, the path before the compiled kernel);
+- the unmapped integer graph's reference (`simulate_int_graph`); output spikes of all three compared;
+- RANC (UA-RCL/RANC's C++ simulator, `make ranc-sim`, or SNN_DEPLOY_RANC_SIM / --ranc) on the first
+  sample: its whole run (reading its JSON input included), output spikes compared with ours;
+- `snn-deploy simulate` on the export in a fresh process on --samples samples (default 600: peak
+  memory, with counters and energy on), compiled and, on fewer samples, the numpy reference.
 
-    .venv/bin/python benchmarks/truenorth_sim.py [--checkpoint runs/x/checkpoint.pt] [--batch 8]
+    .venv/bin/python benchmarks/truenorth_sim.py [--checkpoint runs/x/checkpoint.pt] [--batch 1]
     .venv/bin/python benchmarks/truenorth_sim.py --checkpoint CKPT --data carla-seed   # + accuracy
     ... --allow-partial-sums --chips 4     # a model over the fan-in limit, approximated
 
@@ -13,18 +20,77 @@ core simulator, and prints per-inference counters and modelled energy for both p
 
 Without a checkpoint the network has the model's initial (seeded) weights; the input is
 seeded random binary spikes at --density, so spike traffic differs from real data.
+The load average is printed with the figures: timings of a loaded machine should be repeated.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+# Runs `snn-deploy simulate` in a fresh process and reports its time and peak memory on one line.
+CLI_RUNNER = """
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[1])
+from toolchain.cli import main
+start = time.perf_counter()
+rc = main(sys.argv[2:])
+print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start,
+                             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def cli_run(export_dir: Path, spikes_file: Path, samples: int, engine: str | None = None) -> dict:
+    """`snn-deploy simulate` on the first `samples` samples in a fresh process: seconds, peak MB."""
+    from hw_targets.truenorth import fast
+
+    out = export_dir.parent / f"record-{engine or 'compiled'}.json"
+    env = dict(os.environ)
+    if engine:
+        env[fast.ENGINE_VARIABLE] = engine
+    argv = ["simulate", str(export_dir), "--input", str(spikes_file), "--samples", str(samples), "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(ROOT), *argv], capture_output=True, text=True,
+                          env=env, cwd=ROOT)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
+    if proc.returncode or not lines:
+        raise RuntimeError(f"snn-deploy simulate failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+    return json.loads(lines[-1][6:])
+
+
+def ranc_run(binary: str, net, sample: np.ndarray, tmp: Path, timeout: float) -> tuple[float, float, np.ndarray]:
+    """RANC on one sample bool [T, n_in]: (seconds writing its input, seconds of its run, output spikes [T, n_out])."""
+    from hw_targets.truenorth.ranc import write_ranc
+
+    t0 = time.perf_counter()
+    write_ranc(net, tmp, sample)
+    write_s = time.perf_counter() - t0
+    t_steps = sample.shape[0]
+    ticks = net.ticks_per_inference(t_steps) + 1          # the output bus reports one tick after the spike
+    t0 = time.perf_counter()
+    subprocess.run([binary, "-i", str(tmp / "ranc_input.json"), "-o", str(tmp / "ranc_out.txt"),
+                    "-c", str(tmp / "ranc_config.json"), "--ticks", str(ticks)],
+                   check=True, capture_output=True, timeout=timeout)
+    run_s = time.perf_counter() - t0
+    rows = [line.split() for line in open(tmp / "ranc_out.txt", encoding="utf-8-sig").read().splitlines()
+            if line.strip()]
+    n_out = net.layer_sizes[-1]
+    got = np.array([[int(v) for v in row[:n_out]] for row in rows], dtype=bool).reshape(-1, n_out)
+    first = int(net.layer_offsets()[-1]) + 1
+    return write_s, run_s, got[first:first + t_steps]
 
 
 def build_graph(checkpoint: str | None, timesteps: int):
@@ -43,16 +109,22 @@ def build_graph(checkpoint: str | None, timesteps: int):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=None)
-    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--timesteps", type=int, default=8)
     parser.add_argument("--density", type=float, default=0.05, help="input spike probability per pixel and step")
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--samples", type=int, default=600, help="samples of the snn-deploy simulate run (peak memory)")
+    parser.add_argument("--reference-samples", type=int, default=8, help="samples of its numpy-reference run")
+    parser.add_argument("--ranc", default=os.environ.get("SNN_DEPLOY_RANC_SIM"), help="RANC ranc_sim binary")
+    parser.add_argument("--ranc-timeout", type=float, default=900)
     parser.add_argument("--chips", type=int, default=1)
     parser.add_argument("--allow-partial-sums", action="store_true",
                         help="map layers over the fan-in limit with the partial-sum approximation")
     parser.add_argument("--data", default=None, help="with --checkpoint: data source for accuracy (e.g. carla-seed)")
     args = parser.parse_args()
 
+    from hw_targets.deploy import export_graph
+    from hw_targets.truenorth import fast
     from hw_targets.truenorth.export import build_network
     from hw_targets.truenorth.quantize import quantize_graph
     from hw_targets.truenorth.simulator import CoreSimulator, simulate_int_graph
@@ -65,12 +137,18 @@ def main() -> int:
     n_in = int(np.prod(net.input_shape))
     x = np.random.default_rng(0).random((args.batch, args.timesteps, n_in)) < args.density
     sim = CoreSimulator(net)
-    best, run = None, None
+    t0 = time.perf_counter()
+    sim.run(x[:1])                                     # compiles (or loads the cached) kernel, builds its arrays
+    setup_s = time.perf_counter() - t0
+    times = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         run = sim.run(x)
-        elapsed = time.perf_counter() - t0
-        best = elapsed if best is None else min(best, elapsed)
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+    t0 = time.perf_counter()
+    ref_run = sim.run_reference(x)
+    numpy_s = time.perf_counter() - t0
     int_graph = quantize_graph(graph)
     if args.allow_partial_sums:
         from hw_targets.truenorth.partial_sums import split_wide_layers
@@ -78,20 +156,67 @@ def main() -> int:
     t0 = time.perf_counter()
     ref = simulate_int_graph(int_graph, x)
     ref_s = time.perf_counter() - t0
-    same = bool(np.array_equal(ref[-1], run.output_spikes))
+    same = bool(np.array_equal(ref[-1], run.output_spikes)) and bool(np.array_equal(ref_run.output_spikes,
+                                                                                    run.output_spikes))
+    counters_same = all(np.array_equal(getattr(run, k), getattr(ref_run, k)) for k in
+                        ("synaptic_events", "spikes", "hops", "neuron_updates_active", "host_packets", "saturations"))
     events = float(run.synaptic_events.sum())
+    ticks = run.ticks
+    print(f"{os.cpu_count()} cores; compiled kernel: {fast.enabled()}; load average {load()}")
     print(f"network: {summary['cores']} cores, {summary['neurons_hardware']} hardware neurons "
-          f"({summary['neuron_copies']} copies), {summary['synapses']} synapses; mapping took {map_s:.1f} s")
-    print(f"batch {args.batch} x T={args.timesteps} ({run.ticks} ticks), input density {args.density}")
-    print(f"core simulator (measured): {best:.2f} s -> {run.ticks / best:.2f} ticks/s "
-          f"({args.batch * run.ticks / best:.1f} sample-ticks/s), {events / best:.3e} synaptic events/s")
-    print(f"baseline, unmapped integer graph (measured): {ref_s:.2f} s for {args.timesteps} steps; "
-          f"core simulator / reference time = {best / ref_s:.2f}x; identical output spikes: {same}")
-    print(f"real-time TrueNorth needs {run.ticks} ticks x 1 ms = {run.ticks * 1e-3 * 1e3:.0f} ms per batch "
-          f"(modelled); simulator is {run.ticks * 1e-3 / best:.3f}x real time")
+          f"({summary['neuron_copies']} copies), {summary['synapses']} synapses; mapping took {map_s:.1f} s, "
+          f"simulator set-up {setup_s:.1f} s")
+    print(f"batch {args.batch} x T={args.timesteps} ({ticks} ticks per sample), input density {args.density}; "
+          f"per sample {events / args.batch:.4g} synaptic events, {run.spikes.sum() / args.batch:.4g} spikes "
+          f"(counted); spikes per layer {(run.spikes / args.batch).astype(int).tolist()}")
+    rows = [("ours, compiled (CoreSimulator.run)", best, args.batch),
+            ("ours, numpy reference (run_reference, the path before)", numpy_s, args.batch),
+            ("unmapped integer graph (simulate_int_graph)", ref_s, args.batch)]
+    ranc_note = ""
+    if args.ranc:
+        from hw_targets.truenorth.ranc import ranc_unsupported
+        reason = ranc_unsupported(net)
+        if reason:
+            ranc_note = f"RANC skipped: {reason}"
+        else:
+            with tempfile.TemporaryDirectory(prefix="tn-ranc-") as tmp:
+                try:
+                    write_s, ranc_s, got = ranc_run(args.ranc, net, x[0], Path(tmp), args.ranc_timeout)
+                    rows.append(("RANC C++ simulator, incl. reading its JSON (1 sample)", ranc_s, 1))
+                    ranc_note = (f"RANC output spikes identical to ours: {bool(np.array_equal(got, run.output_spikes[0]))}"
+                                 f"; writing its JSON input took {write_s:.1f} s (not timed above)")
+                except (subprocess.SubprocessError, OSError) as exc:
+                    ranc_note = f"RANC failed: {exc}"
+    else:
+        ranc_note = "RANC not run (make ranc-sim, then SNN_DEPLOY_RANC_SIM or --ranc)"
+    print(f"{'simulator':56s} {'ticks/s':>9s} {'x real time':>11s} {'samples/s':>10s} {'syn. events/s':>14s} "
+          f"{'ours is':>9s}")
+    for name, seconds, n in rows:
+        per_sample = seconds / n
+        print(f"{name:56s} {ticks / per_sample:9.1f} {ticks * 1e-3 / per_sample:11.3f} {1 / per_sample:10.2f} "
+              f"{events / args.batch / per_sample:14.4g} {per_sample / (best / args.batch):8.1f}x")
+    print(f"identical output spikes (compiled, numpy reference, unmapped graph): {same}; "
+          f"identical counters (compiled, numpy reference): {counters_same}")
+    print(ranc_note)
+    with tempfile.TemporaryDirectory(prefix="tn-bench-") as tmp:
+        tmp = Path(tmp)
+        (tmp / "export").mkdir()
+        export_graph(graph, "truenorth", tmp / "export", chips=args.chips,
+                     options={"allow_partial_sums": True} if args.allow_partial_sums else None)
+        xs = np.random.default_rng(1).random((args.samples, args.timesteps, *net.input_shape)) < args.density
+        spikes_file = tmp / "spikes.npz"
+        np.savez(spikes_file, input=xs.astype(np.uint8))
+        compiled = cli_run(tmp / "export", spikes_file, args.samples)
+        ref_n = min(args.reference_samples, args.samples)
+        reference = cli_run(tmp / "export", spikes_file, ref_n, engine="numpy")
+        print(f"\nsnn-deploy simulate (fresh process, counters and energy on), load {load()}")
+        print(f"{'run':44s} {'samples/s':>10s} {'peak MB':>8s}")
+        for name, r, n in (("compiled", compiled, args.samples), ("numpy reference", reference, ref_n)):
+            print(f"{name + f' ({n} samples)':44s} {n / r['seconds']:10.2f} {r['peak_mb']:8.0f}")
+        print(f"ratio compiled / numpy reference: {(args.samples / compiled['seconds']) / (ref_n / reference['seconds']):.1f}x")
     if args.data and args.checkpoint:
         accuracy_report(args.checkpoint, args.data, net)
-    return 0
+    return 0 if same and counters_same else 1
 
 
 def accuracy_report(checkpoint_path: str, source: str, net) -> None:

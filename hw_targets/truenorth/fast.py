@@ -150,8 +150,8 @@ class CompiledCores:
             return
         lengths = np.diff(self.cb_ptr)[self.host_axon]
         pixel = np.repeat(np.repeat(np.arange(n_in), np.diff(self.host_ptr)), lengths)
-        entry = np.concatenate([np.arange(self.cb_ptr[a], self.cb_ptr[a + 1]) for a in self.host_axon]) \
-            if self.host_axon.size else np.zeros(0, np.int64)
+        run_start = np.cumsum(lengths) - lengths
+        entry = np.repeat(self.cb_ptr[self.host_axon] - run_start, lengths) + np.arange(int(lengths.sum()))
         self.in_ptr = np.searchsorted(pixel, np.arange(n_in + 1)).astype(np.int64)
         self.in_unit, self.in_w = self.cb_col[entry], self.cb_w[entry]
         packets_of = np.repeat(np.arange(n_in), np.diff(self.host_ptr))
