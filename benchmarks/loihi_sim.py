@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,6 +42,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import fresh_process  # noqa: E402
 from hw_targets import threads  # noqa: E402
 from hw_targets.deploy import export_graph  # noqa: E402
 from hw_targets.loihi import export, fast, lava_ref, netx, synthetic  # noqa: E402
@@ -51,17 +51,6 @@ from hw_targets.loihi.simulator import latency_steps, run_steps  # noqa: E402
 from hw_targets.registry import get_target  # noqa: E402
 
 BATCH = 16
-# Runs `snn-deploy simulate` in a fresh process (optionally from another checkout) and reports its time
-# and peak memory on one line.
-CLI_RUNNER = """
-import json, resource, sys, time
-sys.path.insert(0, sys.argv[1])
-from toolchain.cli import main
-start = time.perf_counter()
-rc = main(sys.argv[2:])
-print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start,
-                             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
-"""
 
 
 def best_time(fn, repeats: int) -> float:
@@ -88,16 +77,8 @@ def lif_network(tmp: Path, timesteps: int) -> Path:
 def cli_run(net_file: Path, spikes_file: Path, samples: int, tree: Path = ROOT, engine: str | None = None) -> dict:
     """`snn-deploy simulate` on the first `samples` samples in a fresh process: seconds, peak MB, record."""
     out = net_file.parent / f"record-{engine or 'compiled'}-{abs(hash(str(tree)))}.json"
-    env = dict(os.environ)
-    if engine:
-        env[fast.ENGINE_VARIABLE] = engine
-    argv = ["simulate", str(net_file), "--input", str(spikes_file), "--samples", str(samples), "--out", str(out)]
-    proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(tree), *argv], capture_output=True, text=True,
-                          env=env, cwd=tree)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
-    if proc.returncode or not lines:
-        raise RuntimeError(f"snn-deploy simulate failed ({tree}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    result = json.loads(lines[-1][6:])
+    result = fresh_process.simulate(net_file, spikes_file, samples, out, tree=tree,
+                                    env={fast.ENGINE_VARIABLE: engine} if engine else None)
     result["record"] = json.loads(out.read_text())
     return result
 

@@ -26,7 +26,6 @@ The load average is printed with the figures: timings of a loaded machine should
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -38,16 +37,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-# Runs `snn-deploy simulate` in a fresh process and reports its time and peak memory on one line.
-CLI_RUNNER = """
-import json, resource, sys, time
-sys.path.insert(0, sys.argv[1])
-from toolchain.cli import main
-start = time.perf_counter()
-rc = main(sys.argv[2:])
-print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start,
-                             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
-"""
+
+import fresh_process  # noqa: E402
 
 
 def load() -> str:
@@ -59,16 +50,8 @@ def cli_run(export_dir: Path, spikes_file: Path, samples: int, engine: str | Non
     from hw_targets.truenorth import fast
 
     out = export_dir.parent / f"record-{engine or 'compiled'}.json"
-    env = dict(os.environ)
-    if engine:
-        env[fast.ENGINE_VARIABLE] = engine
-    argv = ["simulate", str(export_dir), "--input", str(spikes_file), "--samples", str(samples), "--out", str(out)]
-    proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(ROOT), *argv], capture_output=True, text=True,
-                          env=env, cwd=ROOT)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
-    if proc.returncode or not lines:
-        raise RuntimeError(f"snn-deploy simulate failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    return json.loads(lines[-1][6:])
+    return fresh_process.simulate(export_dir, spikes_file, samples, out,
+                                  env={fast.ENGINE_VARIABLE: engine} if engine else None)
 
 
 def ranc_run(binary: str, net, sample: np.ndarray, tmp: Path, timeout: float) -> tuple[float, float, np.ndarray]:

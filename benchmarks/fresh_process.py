@@ -1,0 +1,35 @@
+"""`snn-deploy simulate` in a fresh process, as a user runs it: its time and peak memory (shared by the
+simulator benchmarks; not a benchmark itself)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# Timed inside the child, after Python starts; peak RSS of the child alone.
+CLI_RUNNER = """
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[1])
+from toolchain.cli import main
+start = time.perf_counter()
+rc = main(sys.argv[2:])
+print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start,
+                             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def simulate(source: Path, spikes_file: Path, samples: int, out: Path, tree: Path = ROOT,
+             env: dict[str, str] | None = None) -> dict:
+    """`snn-deploy simulate SOURCE --input SPIKES --samples N --out OUT` run from checkout `tree`:
+    {"rc", "seconds", "peak_mb"}; RuntimeError with its output when it fails."""
+    argv = ["simulate", str(source), "--input", str(spikes_file), "--samples", str(samples), "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(tree), *argv], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, cwd=tree)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
+    if proc.returncode or not lines:
+        raise RuntimeError(f"snn-deploy simulate failed ({tree}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+    return json.loads(lines[-1][6:])
