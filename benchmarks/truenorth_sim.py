@@ -1,7 +1,9 @@
 """Benchmark: TrueNorth core simulator speed on the mapped snn-truenorth network (measured wall time).
 
 Side by side in one run, on the same seeded input spikes of the deployable network mapped onto cores
-(3,124 cores with the model's seeded initial weights, or --checkpoint):
+(by default the demo's snn-truenorth, channels 32 on 2 x 72 x 64, with its seeded initial weights
+calibrated so that every layer fires at a trained network's rates (`calibrate`; per-layer rates are
+printed), or --checkpoint):
 - ours, compiled (`CoreSimulator.run`: hw_targets.truenorth.fast), at --batch (default 1): ticks/s
   against the chip's real time (1 ms per tick), synaptic events/s;
 - ours, the numpy reference (`CoreSimulator.run_reference`, the path before the compiled kernel);
@@ -18,8 +20,9 @@ Side by side in one run, on the same seeded input spikes of the deployable netwo
 With --data, also measures accuracy on each test split in torch (float model) and on the
 core simulator, and prints per-inference counters and modelled energy for both presets.
 
-Without a checkpoint the network has the model's initial (seeded) weights; the input is
-seeded random binary spikes at --density, so spike traffic differs from real data.
+Without a checkpoint the network has the model's initial (seeded) weights, calibrated to --layer-rate
+on seeded random spikes (not the timed ones); the input is seeded random binary spikes at --density,
+so spike traffic differs from real data (spatially uncorrelated).
 The load average is printed with the figures: timings of a loaded machine should be repeated.
 """
 
@@ -76,7 +79,44 @@ def ranc_run(binary: str, net, sample: np.ndarray, tmp: Path, timeout: float) ->
     return write_s, run_s, got[first:first + t_steps]
 
 
-def build_graph(checkpoint: str | None, timesteps: int):
+# The demo's snn-truenorth (toolchain.demo.DemoConfig): channels 32, input 2 x 72 x 64 (the right half of
+# 512 x 288 pooled by 4), trained for T = 2 (state reset every step: memoryless neurons).
+DEMO_MODEL = {"name": "snn-truenorth", "channels": 32, "height": 72, "width": 64}
+
+
+def calibrate(model, x, rate: float):
+    """Give the model's initial weights a trained network's activity: each BatchNorm is set so that a
+    fraction `rate` of its channel's pre-activations on x [T, N, C, H, W] reach the threshold 1 (the
+    median maps to 0), layer after layer; the head's weights are scaled the same way. Initial weights
+    alone leave every layer past the input silent."""
+    import torch
+    from spikingjelly.activation_based import functional, layer
+
+    mods = list(model.net)
+    with torch.no_grad():
+        for i, m in enumerate(mods):
+            if not isinstance(m, (layer.BatchNorm2d, layer.Linear)):
+                continue
+            functional.reset_net(model)
+            z = x
+            for prev in mods[:i] if isinstance(m, layer.BatchNorm2d) else mods[:i + 1]:
+                z = prev(z)
+            if isinstance(m, layer.BatchNorm2d):
+                z = z.transpose(0, 2).reshape(z.shape[2], -1)            # [C, T * N * H * W]
+                high, median = torch.quantile(z, 1 - rate, dim=1), torch.quantile(z, 0.5, dim=1)
+                scale = (high - median).clamp_min(1e-3)
+                m.running_mean.copy_(median)
+                m.running_var.copy_(scale ** 2 - m.eps)
+                m.weight.fill_(1.0)
+                m.bias.fill_(0.0)
+            else:
+                high = torch.quantile(z.reshape(-1, z.shape[-1]), 1 - rate, dim=0)
+                m.parametrizations.weight.original.mul_(1.0 / high.clamp_min(1e-3).mean())
+    functional.reset_net(model)
+    return model
+
+
+def build_graph(checkpoint: str | None, timesteps: int, density: float, rate: float):
     import torch
 
     from toolchain.models import build_model
@@ -85,8 +125,11 @@ def build_graph(checkpoint: str | None, timesteps: int):
         graph, _ = export_checkpoint(checkpoint)
         return graph
     torch.manual_seed(0)
-    model = build_model({"name": "snn-truenorth"}).eval()
-    return export_model(model, (2, 144, 128), metadata={"vote_size": model.vote_size, "timesteps": timesteps})
+    model = build_model(DEMO_MODEL).eval()
+    shape = (2, DEMO_MODEL["height"], DEMO_MODEL["width"])
+    x = np.random.default_rng(2).random((timesteps, 16, *shape)) < density     # not the timed input
+    calibrate(model, torch.tensor(x, dtype=torch.float32), rate)
+    return export_model(model, shape, metadata={"vote_size": model.vote_size, "timesteps": timesteps})
 
 
 def main() -> int:
@@ -95,6 +138,8 @@ def main() -> int:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--timesteps", type=int, default=8)
     parser.add_argument("--density", type=float, default=0.05, help="input spike probability per pixel and step")
+    parser.add_argument("--layer-rate", type=float, default=0.05,
+                        help="without --checkpoint: spike rate each layer is calibrated to (see calibrate)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--samples", type=int, default=600, help="samples of the snn-deploy simulate run (peak memory)")
     parser.add_argument("--reference-samples", type=int, default=8, help="samples of its numpy-reference run")
@@ -112,7 +157,7 @@ def main() -> int:
     from hw_targets.truenorth.quantize import quantize_graph
     from hw_targets.truenorth.simulator import CoreSimulator, simulate_int_graph
 
-    graph = build_graph(args.checkpoint, args.timesteps)
+    graph = build_graph(args.checkpoint, args.timesteps, args.density, args.layer_rate)
     t0 = time.perf_counter()
     net, _ = build_network(graph, max_chips=args.chips, allow_partial_sums=args.allow_partial_sums)
     map_s = time.perf_counter() - t0
@@ -141,6 +186,9 @@ def main() -> int:
     ref_s = time.perf_counter() - t0
     same = bool(np.array_equal(ref[-1], run.output_spikes)) and bool(np.array_equal(ref_run.output_spikes,
                                                                                     run.output_spikes))
+    recorded = sim.run(x, record_layers=True).layer_spikes
+    layers_same = len(recorded) == len(ref) and all(np.array_equal(a, b) for a, b in zip(recorded, ref))
+    rates = [float(x.mean())] + [float(layer.mean()) for layer in ref]
     counters_same = all(np.array_equal(getattr(run, k), getattr(ref_run, k)) for k in
                         ("synaptic_events", "spikes", "hops", "neuron_updates_active", "host_packets", "saturations"))
     events = float(run.synaptic_events.sum())
@@ -152,6 +200,8 @@ def main() -> int:
     print(f"batch {args.batch} x T={args.timesteps} ({ticks} ticks per sample), input density {args.density}; "
           f"per sample {events / args.batch:.4g} synaptic events, {run.spikes.sum() / args.batch:.4g} spikes "
           f"(counted); spikes per layer {(run.spikes / args.batch).astype(int).tolist()}")
+    print("spike rate per neuron and step, input then each layer (unmapped graph): "
+          + " ".join(f"{r:.3f}" for r in rates))
     rows = [("ours, compiled (CoreSimulator.run)", best, args.batch),
             ("ours, numpy reference (run_reference, the path before)", numpy_s, args.batch),
             ("unmapped integer graph (simulate_int_graph)", ref_s, args.batch)]
@@ -178,6 +228,7 @@ def main() -> int:
         per_sample = seconds / n
         print(f"{name:56s} {ticks / per_sample:9.1f} {ticks * 1e-3 / per_sample:11.3f} {1 / per_sample:10.2f} "
               f"{events / args.batch / per_sample:14.4g} {per_sample / (best / args.batch):8.1f}x")
+    print(f"identical spikes in every layer (compiled, unmapped graph): {layers_same}")
     print(f"identical output spikes (compiled, numpy reference, unmapped graph): {same}; "
           f"identical counters (compiled, numpy reference): {counters_same}")
     print(ranc_note)
@@ -199,7 +250,7 @@ def main() -> int:
         print(f"ratio compiled / numpy reference: {(args.samples / compiled['seconds']) / (ref_n / reference['seconds']):.1f}x")
     if args.data and args.checkpoint:
         accuracy_report(args.checkpoint, args.data, net)
-    return 0 if same and counters_same else 1
+    return 0 if same and layers_same and counters_same else 1
 
 
 def accuracy_report(checkpoint_path: str, source: str, net) -> None:

@@ -129,6 +129,8 @@ class CompiledCores:
         self.low, self.high = net.chip.potential_range
         self.quiet0 = kernels.quiet_at_zero(*self.params, self.low, self.high)
         self.quiet_low, self.quiet_high = kernels.quiet_range(*self.params, self.low, self.high, self.quiet0)
+        self._fuse_routes(net)
+        self.neuron_counts = np.bincount(net.neuron_layer, minlength=self.L).astype(np.float64)
         self.n_out = int(sim.out_index.max()) + 1 if sim.out_index.size else 0
 
     def _fuse_host_rows(self, net: CoreNetwork, n_in: int, sim) -> None:
@@ -162,10 +164,31 @@ class CompiledCores:
         self.fused = layers.size <= 1
         self.in_layer = int(layers[0]) if layers.size else 0
 
+    def _fuse_routes(self, net: CoreNetwork) -> None:
+        """Per route of a unit, the crossbar row of the axon it reaches, laid out unit after unit.
+
+        A spike then adds into the units it reaches (into the delay ring's slot of its arrival tick)
+        without listing its axons and reading their rows at arrival: one sequential read in place of
+        two random ones. Exact when no two sources drive the same axon (an axon's packets of one tick
+        would merge into one) and every delay is at least 1 and fits the flag bits of the ring
+        (`self.routes_fused` False otherwise: axons are listed and read at arrival)."""
+        has = net.dest_axon >= 0
+        axons = net.dest_axon[has]
+        sources = np.concatenate([axons, net.host_axon, net.bias_axon])
+        self.routes_fused = bool(np.unique(sources).size == sources.size and self.ring <= 7
+                                 and (self.route_delay.size == 0 or self.route_delay.min() >= 1))
+        self.route_fan = self.fanout[self.route_axon]
+        self.route_layer = self.axon_layer[self.route_axon]
+        lengths = np.diff(self.cb_ptr)[self.route_axon]
+        self.route_entry_ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        entry = (np.repeat(self.cb_ptr[self.route_axon] - self.route_entry_ptr[:-1], lengths)
+                 + np.arange(int(lengths.sum())))
+        self.route_unit, self.route_w = self.cb_col[entry], self.cb_w[entry]
+
     def run(self, inputs: np.ndarray, record_layers: bool = False, keep_potentials: bool = False):
         """inputs bool [N, T, n_in] -> CoreRun, as `CoreSimulator.run_reference`."""
         net = self.net
-        inputs = np.ascontiguousarray(np.asarray(inputs).astype(bool))
+        inputs = np.ascontiguousarray(inputs, dtype=bool)
         n, t_steps = inputs.shape[:2]
         inputs = inputs.reshape(n, t_steps, -1)
         ticks = t_steps + int(self.offsets[-1])
@@ -179,7 +202,8 @@ class CompiledCores:
                 self.in_syn, self.in_hops, self.in_packets, self.in_layer, self.host_ptr, self.host_axon, self.host_hops,
                 self.bias_axon, self.bias_start, self.bias_hops, self.cb_ptr, self.cb_col, self.cb_w,
                 self.axon_layer, self.fanout, self.unit_starts, self.mult, self.unit_hops, self.route_ptr,
-                self.route_axon, self.route_delay, self.out_ptr, self.out_index, self.primary_col, self.offsets,
+                self.route_axon, self.route_delay, self.routes_fused, self.route_fan, self.route_layer,
+                self.route_entry_ptr, self.route_unit, self.route_w, self.out_ptr, self.out_index, self.primary_col, self.offsets,
                 *self.params, self.quiet0, self.quiet_low, self.quiet_high, self.low, self.high, out, layer_out, v_out,
                 *per_layer, host_packets, saturations)
         threads.over_samples(n, lambda first, last: kernels.run_ticks(first, last, *args))
@@ -187,7 +211,7 @@ class CompiledCores:
         layers = None
         if record_layers:
             layers = [layer_out[:, :, a:b] for a, b in zip(self.layer_starts[:-1], self.layer_starts[1:])]
-        counts = np.bincount(net.neuron_layer, minlength=self.L).astype(np.float64)
+        counts = self.neuron_counts
         run = self.run_type(layer_spikes=layers, output_spikes=out, ticks=ticks, synaptic_events=syn, spikes=spikes,
                             hops=hops, host_packets=int(host_packets.sum()), neuron_updates_active=active,
                             neuron_updates=counts * ticks * n, saturations=int(saturations.sum()))

@@ -108,7 +108,8 @@ if numba is not None:
     def run_ticks(first, last, inputs, ticks, ring, out_offset, fused, in_ptr, in_unit, in_w, in_syn, in_hops,
                   in_packets, in_layer, host_ptr, host_axon, host_hops, bias_axon,
                   bias_start, bias_hops, cb_ptr, cb_col, cb_w, axon_layer, fanout, unit_starts, mult, unit_hops,
-                  route_ptr, route_axon, route_delay, out_ptr, out_index, primary_col, record_offset,
+                  route_ptr, route_axon, route_delay, routes_fused, route_fan, route_layer, route_entry_ptr,
+                  route_unit, route_w, out_ptr, out_index, primary_col, record_offset,
                   threshold, neg_threshold, leak, reset_value, reset_mode, kappa, leak_reversal, modes, quiet0,
                   quiet_low, quiet_high, low, high, out, layer_out, v_out, syn, spikes, hop_count, active, host_packets, saturations):
         """Samples first..last-1 of inputs bool [N, T, n_in]; writes out [N, T, n_out], layer_out
@@ -119,17 +120,19 @@ if numba is not None:
         n_axons = axon_layer.shape[0]
         n_units = mult.shape[0]
         recording = layer_out.shape[0] > 0
-        # Flags per unit: bit 0 "step it" (not quiet), bit 1 "reached by a synapse this tick".
+        # Flags per unit: bit 0 "step it" (not quiet), bit 1 + s "reached by a synapse in ring slot s"
+        # (the tick that slot stands for: fused routes deliver ahead, to their arrival tick's slot).
         flags = np.zeros((n_units + 7) // 8 * 8, np.uint8)     # padded to whole 8-byte words
         words = flags.view(np.uint64)
         v = np.zeros(n_units, np.int32)
-        drive = np.zeros(n_units, np.int32)
+        drives = np.zeros((ring, n_units), np.int32)
         axon_flags = np.zeros((ring, n_axons), np.bool_)
         lists = np.empty((ring, n_axons), np.int64)
         counts = np.zeros(ring, np.int64)
         for n in range(first, last):
             v[:] = 0
             flags[:] = 0
+            drives[:] = 0
             n_sat = 0
             for u in range(n_units):
                 if not quiet0[u]:
@@ -138,6 +141,9 @@ if numba is not None:
                     n_sat += mult[u]
             for tick in range(ticks):
                 slot = tick % ring
+                drive = drives[slot]
+                reach = np.uint8(2 << slot)
+                wanted = np.uint8(1) | reach
                 if tick < t_steps:
                     frame = inputs[n, tick]
                     for i in range(frame.shape[0]):
@@ -148,7 +154,7 @@ if numba is not None:
                             for j in range(in_ptr[i], in_ptr[i + 1]):
                                 u = in_unit[j]
                                 drive[u] += in_w[j]
-                                flags[u] |= 2
+                                flags[u] |= reach
                         elif frame[i]:
                             for p in range(host_ptr[i], host_ptr[i + 1]):
                                 _activate(host_axon[p], slot, axon_flags, lists, counts)
@@ -166,7 +172,7 @@ if numba is not None:
                     for j in range(cb_ptr[a], cb_ptr[a + 1]):
                         u = cb_col[j]
                         drive[u] += cb_w[j]
-                        flags[u] |= 2
+                        flags[u] |= reach
                 counts[slot] = 0
                 layer = 0
                 for wi in range(words.shape[0]):
@@ -174,11 +180,11 @@ if numba is not None:
                         continue
                     for u in range(wi * 8, min(wi * 8 + 8, n_units)):
                         f = flags[u]
-                        if f == 0:
+                        if f & wanted == 0:
                             continue
                         while u >= unit_starts[layer + 1]:
                             layer += 1
-                        if f & 2:
+                        if f & reach:
                             active[n, layer] += mult[u]
                         old = np.int64(v[u])
                         x, fired = _step(old + drive[u], u, threshold, neg_threshold, leak, reset_value, reset_mode,
@@ -187,12 +193,22 @@ if numba is not None:
                         n_sat += (((x == low) | (x == high)) - ((old == low) | (old == high))) * mult[u]
                         v[u] = x
                         # Not quiet: step it next tick too.
-                        flags[u] = 0 if quiet_low[u] <= x <= quiet_high[u] else 1
+                        flags[u] = (f & ~wanted) | (0 if quiet_low[u] <= x <= quiet_high[u] else 1)
                         if fired:
                             spikes[n, layer] += mult[u]
                             hop_count[n, layer] += unit_hops[u]
                             for r in range(route_ptr[u], route_ptr[u + 1]):
-                                _activate(route_axon[r], (tick + route_delay[r]) % ring, axon_flags, lists, counts)
+                                if not routes_fused:
+                                    _activate(route_axon[r], (tick + route_delay[r]) % ring, axon_flags, lists,
+                                              counts)
+                                elif tick + route_delay[r] < ticks:     # arrives within the run
+                                    syn[n, route_layer[r]] += route_fan[r]
+                                    later = (tick + route_delay[r]) % ring
+                                    bit = np.uint8(2 << later)
+                                    target = drives[later]
+                                    for j in range(route_entry_ptr[r], route_entry_ptr[r + 1]):
+                                        target[route_unit[j]] += route_w[j]
+                                        flags[route_unit[j]] |= bit
                             step = tick - out_offset
                             if 0 <= step < t_steps:
                                 for r in range(out_ptr[u], out_ptr[u + 1]):

@@ -105,12 +105,20 @@ class CoreSimulator:
             return np.zeros(self.L)
         return np.add.reduceat(values.astype(np.float64), starts)
 
+    def _unsupported(self) -> str | None:
+        """fast.unsupported of this network, found once."""
+        from hw_targets.truenorth import fast
+
+        if not hasattr(self, "_why_not_compiled"):
+            self._why_not_compiled = fast.unsupported(self.net)
+        return self._why_not_compiled
+
     def run(self, inputs: np.ndarray, record_layers: bool = False, keep_potentials: bool = False) -> CoreRun:
         """inputs bool [N, T, n_in] -> CoreRun (counts summed over the N samples): the compiled event-driven
         loop where it applies (hw_targets.truenorth.fast), else the numpy reference. Both give the same run."""
         from hw_targets.truenorth import fast
 
-        if fast.enabled() and fast.unsupported(self.net) is None:
+        if fast.enabled() and self._unsupported() is None:
             if self._compiled is None:
                 self._compiled = fast.CompiledCores(self)
             return self._compiled.run(inputs, record_layers, keep_potentials)
