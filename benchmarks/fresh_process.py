@@ -10,15 +10,22 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# Timed inside the child, after Python starts; peak RSS of the child alone.
+# Timed inside the child, after Python starts; peak RSS of the child alone: the high-water mark of its
+# own address space (VmHWM). Not ru_maxrss: Linux carries the parent's peak across fork and exec into
+# it, so every child of a large benchmark process reported the benchmark's own size.
 CLI_RUNNER = """
 import json, resource, sys, time
 sys.path.insert(0, sys.argv[1])
 from toolchain.cli import main
+def peak_mb():
+    try:
+        with open("/proc/self/status") as status:
+            return next(int(line.split()[1]) / 1024 for line in status if line.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 start = time.perf_counter()
 rc = main(sys.argv[2:])
-print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start,
-                             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start, "peak_mb": peak_mb()}))
 """
 
 
