@@ -15,6 +15,17 @@ THREADS_VARIABLE = "SNN_DEPLOY_THREADS"
 _pool: ThreadPoolExecutor | None = None
 
 
+def _forget_pool() -> None:
+    """In a forked child: the parent's pool threads do not exist there, so work handed to them would
+    never run (a forked simulate worker waited forever); the child starts its own pool when it needs one."""
+    global _pool
+    _pool = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
 def count() -> int:
     """Threads a batch is cut into."""
     value = os.environ.get(THREADS_VARIABLE, "")
