@@ -102,6 +102,21 @@ def test_host_packets_axon_by_axon_give_the_same_run():
     assert_same_run(compiled.run(x, record_layers=True, keep_potentials=True), fused)
 
 
+@pytest.mark.parametrize("delay", [1, 3, 9])
+def test_spikes_through_fused_routes_or_listed_axons_give_the_same_run(delay):
+    net, _ = build_network(random_graph(2, bias=True))
+    net.dest_delay[net.dest_axon >= 0] = delay
+    x = inputs(4)
+    got, want = both(net, x)
+    assert_same_run(got, want)
+    compiled = CoreSimulator(net)
+    compiled.run(x[:1])
+    compiled = compiled._compiled
+    assert compiled.routes_fused == (delay < 7)         # the flag bits hold a ring of at most 7 slots
+    compiled.routes_fused = False
+    assert_same_run(compiled.run(x, record_layers=True, keep_potentials=True), got)
+
+
 def test_threads_over_the_batch_change_nothing(monkeypatch):
     net, _ = build_network(random_graph(1))
     x = inputs(1, n=5)

@@ -121,11 +121,12 @@ if numba is not None:
         n_units = mult.shape[0]
         recording = layer_out.shape[0] > 0
         # Flags per unit: bit 0 "step it" (not quiet), bit 1 + s "reached by a synapse in ring slot s"
-        # (the tick that slot stands for: fused routes deliver ahead, to their arrival tick's slot).
+        # (the tick that slot stands for: fused routes deliver ahead, to their arrival tick's slot, so
+        # they need ring <= 7; unfused, slot 0 stands for every tick).
         flags = np.zeros((n_units + 7) // 8 * 8, np.uint8)     # padded to whole 8-byte words
         words = flags.view(np.uint64)
         v = np.zeros(n_units, np.int32)
-        drives = np.zeros((ring, n_units), np.int32)
+        drives = np.zeros((ring if routes_fused else 1, n_units), np.int32)
         axon_flags = np.zeros((ring, n_axons), np.bool_)
         lists = np.empty((ring, n_axons), np.int64)
         counts = np.zeros(ring, np.int64)
@@ -141,8 +142,10 @@ if numba is not None:
                     n_sat += mult[u]
             for tick in range(ticks):
                 slot = tick % ring
-                drive = drives[slot]
-                reach = np.uint8(2 << slot)
+                # Unfused, everything reaching a unit this tick is delivered this tick: one slot of flags.
+                here = slot if routes_fused else 0
+                drive = drives[here]
+                reach = np.uint8(2 << here)
                 wanted = np.uint8(1) | reach
                 if tick < t_steps:
                     frame = inputs[n, tick]
