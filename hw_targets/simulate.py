@@ -17,9 +17,9 @@ A chunk holds whole batches, so every sample is simulated in the batch it has in
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -59,8 +59,7 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     input_shape, reset_interval: how to run a foreign file that states neither (`open_export`).
     """
     run_options = {"input_shape": input_shape, "reset_interval": reset_interval}
-    target, deployment = open_export(source, **run_options)
-    network = target.load(Path(source), deployment)
+    target, deployment, network = load_export(source, **run_options)
     deployment = deployment.fitted(network.input_shape, network.output_size)
     spikes = {name: _checked_spikes(x, deployment, name) for name, (x, _) in inputs.items()}
     labels = {name: _checked_labels(y, len(spikes[name]), name) for name, (_, y) in inputs.items()}
@@ -73,8 +72,8 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     if map_chunks is None:
         results = [_run_chunk(target, network, deployment, preset, chunk, progress, source) for chunk in chunks]
     else:
-        results = list(map_chunks(partial(simulate_chunk, str(Path(source).resolve()), preset, **run_options),
-                                  chunks))
+        task = functools.partial(simulate_chunk, str(Path(source).resolve()), preset, **run_options)
+        results = list(map_chunks(task, chunks))
     record = merge_records([chunk_record for chunk_record, _ in results])
     output = np.concatenate([chunk_output for _, chunk_output in results], axis=1)
     counts = readout.vote_counts(output, deployment.vote_size, n_classes, deployment.readout)
@@ -92,6 +91,24 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     return Simulation(record=record, predictions=predictions, scores=split_scores, output=output)
 
 
+def load_export(source: str | Path, input_shape: tuple[int, ...] | None = None,
+                reset_interval: int | None = None) -> tuple[Target, Deployment, Network]:
+    """Target, deployment record and loaded network of an export; the last one loaded is kept for the
+    process while its files are unchanged, so that the chunks of a run load (and map, for a foreign file)
+    once per process, not once per chunk. input_shape, reset_interval: as `open_export`."""
+    path = Path(source).resolve()
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    stamp = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in files if f.is_file())
+    return _load_export(str(path), stamp, None if input_shape is None else tuple(input_shape), reset_interval)
+
+
+@functools.lru_cache(maxsize=1)
+def _load_export(source: str, stamp: tuple, input_shape: tuple[int, ...] | None,
+                 reset_interval: int | None) -> tuple[Target, Deployment, Network]:
+    target, deployment = open_export(source, input_shape, reset_interval)
+    return target, deployment, target.load(Path(source), deployment)
+
+
 def split_samples(spikes: np.ndarray, chunk_samples: int, batch: int = BATCH) -> list[np.ndarray]:
     """Consecutive chunks of `chunk_samples` samples (the last may be shorter), as views of spikes."""
     if chunk_samples < 1 or chunk_samples % batch:
@@ -103,8 +120,7 @@ def split_samples(spikes: np.ndarray, chunk_samples: int, batch: int = BATCH) ->
 def simulate_chunk(source: str, preset: str | Path | None, spikes: np.ndarray,
                    input_shape: tuple[int, ...] | None = None, reset_interval: int | None = None) -> Chunk:
     """One chunk of checked spikes bool [n, T, ...] on the export at `source`: a task for an executor."""
-    target, deployment = open_export(source, input_shape, reset_interval)
-    network = target.load(Path(source), deployment)
+    target, deployment, network = load_export(source, input_shape, reset_interval)
     return _run_chunk(target, network, deployment.fitted(network.input_shape, network.output_size), preset,
                       spikes, False, source)
 
@@ -125,10 +141,14 @@ def _checked_spikes(inputs: np.ndarray, deployment: Deployment, name: str) -> np
     if x.ndim < 3 or int(np.prod(x.shape[2:])) != int(np.prod(shape)):
         raise TargetError(f"inputs {name!r} of shape {list(x.shape)} do not fit the network, which expects "
                           f"[N, T, {', '.join(map(str, shape))}]")
-    if x.size and not np.all((x == 0) | (x == 1)):
+    x = x.reshape(x.shape[0], x.shape[1], *shape)
+    if x.dtype == bool:
+        return x
+    # unsigned 0/1 data is binary iff its maximum is 1, one pass; then a byte array is its own bool view
+    if x.size and not (x.max() <= 1 if x.dtype.kind == "u" else np.all((x == 0) | (x == 1))):
         raise TargetError(f"inputs {name!r} must be binary spikes (0/1): {deployment.target} takes spike input "
                           f"(use a binary input encoding)")
-    return x.reshape(x.shape[0], x.shape[1], *shape) != 0
+    return x.view(bool) if x.dtype.itemsize == 1 and x.dtype.kind == "u" else x != 0
 
 
 def _checked_labels(labels: np.ndarray | None, n: int, name: str) -> np.ndarray | None:
