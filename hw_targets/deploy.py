@@ -44,7 +44,8 @@ def export_graph(graph: nir.NIRGraph | str | Path, target: str, out_dir: str | P
     nir_io.save_graph(graph, out_dir / GRAPH_FILE)
     target_summary = handler.export(graph, out_dir, deployment) if handler else {}
     written = {p.name for p in out_dir.iterdir() if not p.name.startswith(".")}
-    changes = tuple(chip_changes(graph)) if handler else ()
+    # the graph's semantics a chip changes, then what the target itself changed (its summary's "changes")
+    changes = (*chip_changes(graph), *target_summary.get("changes", ())) if handler else ()
     deployment = replace(deployment, files=tuple(sorted(written | {EXPORT_FILE, SUMMARY_FILE})),
                          target_summary=target_summary, changes=changes)
     write_text(out_dir / SUMMARY_FILE, summary_text(deployment))

@@ -42,6 +42,9 @@ def test_sinabs_graph_without_dt_reaches_the_chip_and_a_simulation_in_two_comman
     record = json.loads((out / "export.json").read_text())
     assert record["semantics"] == "sinabs" and record["dt"] == 1.0    # Sinabs counts time in steps
     assert any("one spike at most" in c for c in record["changes"])
+    # Sinabs' float weights are not ternary: TrueNorth says it ternarised them, Loihi has nothing to say
+    ternarised = [c for c in record["changes"] if "ternarised" in c]
+    assert bool(ternarised) == (target == "truenorth") and all("not exact" in c for c in ternarised)
     assert main(["simulate", str(out), "--input", str(spikes_npz(tmp_path, data))]) == 0
     assert "semantics sinabs" in capsys.readouterr().out
 

@@ -124,11 +124,11 @@ def test_export_directory_refuses_run_options_that_contradict_it(tmp_path):
 
 
 @pytest.mark.parametrize("neuron,message", [
-    ({"type": b"SDNN", "vThMant": 64}, "layer/0: neuron type 'SDNN' (sigma-delta, graded messages) is not supported"),
+    ({"type": b"RF", "vThMant": 64}, "layer/0: neuron type 'RF' is not supported (CUBA, SDNN)"),
     ({"type": b"CUBA", "iDecay": 1024, "vDecay": 123, "vThMant": 64, "gradedSpike": True},
      "layer/0: graded spikes (gradedSpike true) are not supported"),
 ])
-def test_sigma_delta_and_graded_layers_are_refused_naming_the_layer(tmp_path, neuron, message):
+def test_other_neurons_and_graded_cuba_layers_are_refused_naming_the_layer(tmp_path, neuron, message):
     import h5py
 
     path = tmp_path / "sdnn.net"

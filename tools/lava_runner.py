@@ -12,7 +12,9 @@ It imports nothing from snn-deploy. Two modes, both with Loihi2SimCfg(select_tag
       `input_shape` [C, H, W] or [n], given to netx in its (x, y, f) order, for a file without an
       input layer). Input is zero-padded by `steps` - T (npz key `steps`, default T + layers).
 
-OUT holds per layer i `s{i}`, `u{i}`, `v{i}`: int [N, steps, n] with neurons flattened in
+INPUT's optional `input_message_bits` is netx's (graded input messages, as a sigma-delta network takes).
+
+OUT holds per layer i `s{i}` and its state, `u{i}`, `v{i}` (LIF) or `sigma{i}`, `act{i}` (sigma-delta): int [N, steps, n] with neurons flattened in
 [C, H, W] order (Lava's (x, y, f) transposed), `seconds` [N]: wall time of each run
 (build + compile + run; Lava runs one sample at a time) and `run_seconds` [N, 2]: (first step
 including compilation, the remaining steps) of each run.
@@ -46,6 +48,8 @@ def _network_arguments(spec) -> dict:
     """netx.hdf5.Network's keyword arguments from the input npz: reset, and the input shape netx takes
     in (x, y, f) order where the file has no input layer to state it."""
     args = _reset_arguments(spec)
+    if "input_message_bits" in spec.files:          # graded input messages (a sigma-delta network's input)
+        args["input_message_bits"] = int(spec["input_message_bits"])
     if "input_shape" in spec.files:
         args["input_shape"] = tuple(int(s) for s in spec["input_shape"][::-1])
     return args
@@ -132,18 +136,22 @@ def run_netx(net_path: str, input_path: str, out_path: str, with_state: bool, la
         src.s_out.connect(net.inp)
         probes = []
         layers = net.layers[-1:] if last_only else net.layers
-        for layer in layers:
+        names = []
+        for i, layer in enumerate(layers):
             probes.append(layer.neuron.s_out)
+            names.append("s")
             if with_state:
-                probes += [layer.neuron.u, layer.neuron.v]
+                # LIF: u, v; sigma-delta (SigmaDelta, Sigma): its sigma and activation state
+                for var in ("u", "v", "sigma", "act"):
+                    if hasattr(layer.neuron, var):
+                        probes.append(getattr(layer.neuron, var))
+                        names.append(var)
         results = _run(net, [src], probes, steps)
         seconds.append(time.perf_counter() - start)
-        per = 3 if with_state else 1
         offset = len(net.layers) - len(layers)
-        for i in range(len(layers)):
-            keys = "suv" if with_state else "s"
-            for j, key in enumerate(keys):
-                out.setdefault(f"{key}{i + offset}", []).append(_flat_chw(results[per * i + j]))
+        layer_of = np.cumsum([name == "s" for name in names]) - 1
+        for name, i, data in zip(names, layer_of, results):
+            out.setdefault(f"{name}{i + offset}", []).append(_flat_chw(data))
     np.savez_compressed(out_path, seconds=np.asarray(seconds), run_seconds=np.asarray(RUN_SECONDS), **{k: np.stack(v) for k, v in out.items()})
 
 

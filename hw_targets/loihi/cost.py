@@ -7,6 +7,13 @@ Counted per layer, per core and per timestep (sums over the samples, reported pe
   source's tile; tile hops east-west and north-south (dimension-order routing on the placement)
   and chip-to-chip crossings. A layer's messages and hops are those that deliver spikes to it
   (layer 0: from the host, no hops).
+Sigma-delta layers send graded messages (lava-dl netx 'SDNN'): a nonzero message counts as the
+layer's spike out and is routed like one, each synapse it reaches as one synaptic op (a multiply-
+accumulate: NeuroBench's effective MAC), and its payload (`payload_bits`, messageBits per message) is
+counted beside it. Priced with the same per-message and per-synaptic-op figures as binary spikes: the
+published Loihi figures ([D18] Table 2; [SF25] arch/loihi.yaml) are per spike and per synaptic op
+only, and Intel publishes no energy per graded message or per payload bit for Loihi 2, so the payload
+is counted, not priced.
 Energy = sum(count x energy per op) + static power x chips x run time (presets with static power).
 Latency per timestep = slowest core (its synaptic ops, active and inactive updates times their
 durations) + the longest route among the step's messages + the mesh barrier (interpolated from
@@ -22,6 +29,7 @@ from hw_targets.counters import Figure, LayerCounts
 from hw_targets.loihi.chip import LoihiPreset
 from hw_targets.loihi.layers import QNetwork
 from hw_targets.loihi.mapping import Mapping, core_position
+from hw_targets.loihi.sigma_delta import payload_bits
 from hw_targets.loihi.simulator import LayerActivity
 from hw_targets.target import Cost, Meter
 
@@ -39,7 +47,7 @@ class LoihiMeter(Meter):
     """Accumulates what the chip does while `simulator.simulate` runs, batch by batch."""
 
     KEYS = ("synaptic_operations", "spikes_out", "membrane_updates_active", "membrane_updates_inactive", "messages",
-            "messages_local", "hops_ew", "hops_ns", "hops_chip")
+            "messages_local", "hops_ew", "hops_ns", "hops_chip", "payload_bits")
 
     def __init__(self, net: QNetwork, mapping: Mapping, presets: list[LoihiPreset], steps: int):
         self.net, self.mapping, self.presets, self.steps = net, mapping, presets, steps
@@ -88,7 +96,8 @@ class LoihiMeter(Meter):
         onehot, matrix, route_classes, counts = self._layer_matrices(k)
         steps, n = act.spikes_out.shape[:2]
         # spikes are sparse: products through CSR matrices cost in proportion to the spikes
-        s_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1), dtype=np.float32)
+        # a graded message counts once, whatever its value: the counts see only where it is nonzero
+        s_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1) != 0, dtype=np.float32)
         syn_core = np.asarray((s_in @ counts).toarray(), np.float64).reshape(steps, n, lm.cores)
         routed = np.asarray(s_in @ matrix, np.float64).reshape(steps, n, -1)
         if act.active.all():
@@ -96,12 +105,13 @@ class LoihiMeter(Meter):
         else:
             active = sp.csr_matrix(act.active.reshape(steps * n, -1), dtype=np.float32)
             active_core = np.asarray((active @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
-        s_out = sp.csr_matrix(act.spikes_out.reshape(steps * n, -1), dtype=np.float32)
+        s_out = sp.csr_matrix(act.spikes_out.reshape(steps * n, -1) != 0, dtype=np.float32)
         spikes_core = np.asarray((s_out @ onehot).toarray(), np.float64).reshape(steps, n, lm.cores)
         inactive_core = lm.neurons[None, None, :] - active_core
         acc = self.layer[k]
         acc["synaptic_operations"] += syn_core.sum(axis=(1, 2))
         acc["spikes_out"] += spikes_core.sum(axis=(1, 2))
+        acc["payload_bits"] += spikes_core.sum(axis=(1, 2)) * payload_bits(layer)
         acc["membrane_updates_active"] += active_core.sum(axis=(1, 2))
         acc["membrane_updates_inactive"] += inactive_core.sum(axis=(1, 2))
         for j, key in enumerate(("messages", "messages_local", "hops_ew", "hops_ns", "hops_chip")):
@@ -168,7 +178,7 @@ class LoihiMeter(Meter):
 
     def layers(self) -> list[LayerCounts]:
         inv = 1.0 / max(self.samples, 1)
-        return [LayerCounts(
+        counts = [LayerCounts(
             name=layer.name, neurons=layer.n_out, neurons_hardware=layer.n_out, synapses=lm.synapses,
             synaptic_operations=float(acc["synaptic_operations"].sum() * inv),
             spikes_out=float(acc["spikes_out"].sum() * inv),
@@ -176,6 +186,10 @@ class LoihiMeter(Meter):
             membrane_updates_inactive=float(acc["membrane_updates_inactive"].sum() * inv),
             hops=float((acc["hops_ew"].sum() + acc["hops_ns"].sum() + acc["hops_chip"].sum()) * inv),
             cores=lm.cores) for layer, lm, acc in zip(self.net.layers, self.mapping.layers, self.layer)]
+        for layer, entry in zip(self.net.layers, counts):
+            if layer.graded_input:           # graded inputs are multiplied: NeuroBench's effective MACs
+                entry.effective_macs = entry.synaptic_operations
+        return counts
 
     def resources(self) -> dict[str, float]:
         neurons = float(sum(layer.n_out for layer in self.net.layers))
@@ -195,6 +209,9 @@ class LoihiMeter(Meter):
                                            "hops_east_west": float(acc["hops_ew"].sum() * inv),
                                            "hops_north_south": float(acc["hops_ns"].sum() * inv),
                                            "chip_crossings": float(acc["hops_chip"].sum() * inv),
+                                           "graded_messages": float(acc["spikes_out"].sum() * inv)
+                                           if payload_bits(layer) else 0.0,
+                                           "payload_bits": float(acc["payload_bits"].sum() * inv),
                                            "per_timestep": {k: (acc[k] * inv).tolist() for k in PER_CORE}}
                               for layer, acc in zip(self.net.layers, self.layer)},
             "per_core_timestep": {k: (v * inv).tolist() for k, v in self.core.items()},

@@ -79,13 +79,16 @@ def netx_reset_arguments(net: QNetwork) -> tuple[int, int]:
 def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None, state: bool = True,
              timeout: float = 600, last_only: bool = False,
              bias_onset: list[int] | None = None, reset_interval: int = 0,
-             reset_offset: int = 0, input_shape: tuple[int, ...] | None = None) -> dict[str, np.ndarray]:
+             reset_offset: int = 0, input_shape: tuple[int, ...] | None = None,
+             input_message_bits: int = 0) -> dict[str, np.ndarray]:
     """lava-dl netx.hdf5.Network of `net_path` on inputs [N, T, ...]; s{i} (and u{i}, v{i}) [N, steps, n].
 
     `bias_onset` (one step per layer, `QLayer.bias_onset`): layer k's bias is switched on at that step
     (lava_schedule_runner.py); then every layer's state is returned. reset_interval > 0: netx builds
     LIFReset neurons (`netx.hdf5.Network(reset_interval=..., reset_offset=...)`, see netx_reset_arguments).
     input_shape [C, H, W] or [n]: for a file without an input layer (netx's `input_shape`, in (x, y, f)).
+    input_message_bits > 0: graded input messages (netx's, as a sigma-delta network takes them); then a
+    sigma-delta layer's state comes back as sigma{i} and act{i}.
     """
     with tempfile.TemporaryDirectory(prefix="snn-lava-") as tmp:
         spec = {"input": np.asarray(inputs, np.int64)}
@@ -96,6 +99,8 @@ def run_netx(net_path: str | Path, inputs: np.ndarray, steps: int | None = None,
             spec["reset_offset"] = np.int64(reset_offset)
         if input_shape is not None:
             spec["input_shape"] = np.asarray(input_shape, np.int64)
+        if input_message_bits:
+            spec["input_message_bits"] = np.int64(input_message_bits)
         scheduled = bias_onset is not None and any(int(o) > 0 for o in bias_onset)
         if scheduled:
             spec["bias_onset"] = np.asarray(bias_onset, np.int64)

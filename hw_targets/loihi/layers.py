@@ -4,7 +4,10 @@ This is the state layout of Lava's bit-accurate models (lava-nc/lava 0.10, proc/
 proc/dense/models.py, proc/conv/models.py) and of lava-dl netx blocks:
 - dense: a_in = shift(W @ s, weight_exp) with W int [out, in] (Lava Dense, after its clip/truncate);
 - conv:  a_in = clamp24(conv(s, W)) with W int [Cout, Cin/groups, kh, kw] (Lava Conv; no exponent);
-- neuron: 24-bit u (wraps), 24-bit v (clips), 12-bit du/dv, 17-bit vth, bias_mant << bias_exp.
+- neuron: 24-bit u (wraps), 24-bit v (clips), 12-bit du/dv, 17-bit vth, bias_mant << bias_exp;
+- or a sigma-delta neuron (lava-dl netx 'SDNN': Lava's SigmaDelta, or Sigma for an output block),
+  with graded messages: `neuron`, `message_bits` and `graded_input` below, arithmetic in
+  hw_targets/loihi/sigma_delta.py.
 Layouts: conv inputs/outputs are [C, H, W] (PyTorch order, as in the netx file); dense [features],
 a dense layer after a conv flattens [C, H, W] in C order.
 """
@@ -47,6 +50,12 @@ class QLayer(BlockShape):
     # (1-based, as Lava counts) with time_step % reset_interval == reset_offset % reset_interval.
     reset_interval: int = 0
     reset_offset: int = 0
+    # "cuba" (LIF, binary spikes) | "sigma_delta" (Lava SigmaDelta, ReLU) | "sigma" (Lava Sigma: an
+    # output block that sends its accumulated sigma). Sigma-delta layers use vth as netx's vThMant and
+    # bias_exp = 12 (Lava scales both by 2^(spike_exp + state_exp) = 2^12).
+    neuron: str = "cuba"
+    message_bits: int = 0                  # graded output message width (netx messageBits); 0 = binary spikes
+    graded_input: bool = False             # the synapse takes graded messages (Lava num_message_bits > 0)
 
     def resets_at(self, t: int) -> bool:
         """True when the state is cleared before 0-based simulator step t (Lava's time_step t + 1)."""

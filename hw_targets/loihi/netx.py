@@ -32,6 +32,7 @@ from dvs_sim.atomic import atomic_write
 from hw_targets.errors import TargetError
 from hw_targets.geometry import conv_output_size, int_tuple
 from hw_targets.loihi.layers import QLayer, QNetwork
+from hw_targets.loihi.sigma_delta import DEFAULT_MESSAGE_BITS, NEURONS as SIGMA_DELTA, SCALE_EXP
 
 NETX_TYPES = ("input", "conv", "dense", "flatten")
 
@@ -178,10 +179,9 @@ def _neuron_params(where: str, group: h5py.Group) -> dict:
     neuron = group["neuron"]
     kind = _str(neuron["type"])
     if kind == "SDNN":
-        raise TargetError(f"{where}: neuron type 'SDNN' (sigma-delta, graded messages) is not supported: this "
-                          f"simulator runs CUBA LIF neurons with binary spikes only")
+        return _sigma_delta_params(where, neuron)
     if kind not in ("CUBA", "LOIHI"):
-        raise TargetError(f"{where}: neuron type {kind!r} is not supported (CUBA only)")
+        raise TargetError(f"{where}: neuron type {kind!r} is not supported (CUBA, SDNN)")
     if "messageBits" in neuron and int(np.asarray(neuron["messageBits"][()])) != 0:
         raise TargetError(f"{where}: graded spikes (messageBits > 0) are not supported")
     if "gradedSpike" in neuron and bool(np.asarray(neuron["gradedSpike"][()])):
@@ -194,6 +194,31 @@ def _neuron_params(where: str, group: h5py.Group) -> dict:
     return {"du": params["iDecay"] - 1, "dv": params["vDecay"], "vth": params["vThMant"]}
 
 
+# Lava's SigmaDelta (lava.proc.sdn.models.PySigmaDeltaModelFixed): vth is an int32 Var holding
+# vThMant << 12, so vThMant must keep that inside int32; messages are at most 24 bits on Loihi 2
+# (Lava's s_out port precision = 24).
+SDNN_VTH_MAX = (2 ** 31 - 1) >> SCALE_EXP
+SDNN_MESSAGE_BITS_MAX = 24
+
+
+def _sigma_delta_params(where: str, neuron: h5py.Group) -> dict:
+    """netx's SigmaDelta (or Sigma for an output block) from an 'SDNN' neuron group (module docstring)."""
+    activation = _str(neuron["activation"]) if "activation" in neuron else "relu"
+    if activation.lower() != "relu":
+        # netx ignores the key and Lava's SigmaDelta applies ReLU: a file trained with another activation
+        # would run differently from its training, so it is refused rather than silently changed
+        raise TargetError(f"{where}: SDNN activation {activation!r} is not supported (netx and Lava run ReLU only)")
+    bits = _int_scalar(where, neuron, "messageBits") if "messageBits" in neuron else DEFAULT_MESSAGE_BITS
+    if not 1 <= bits <= SDNN_MESSAGE_BITS_MAX:
+        raise TargetError(f"{where}: SDNN messageBits = {bits} is outside [1, {SDNN_MESSAGE_BITS_MAX}]")
+    if "sigma_output" in neuron and bool(np.asarray(neuron["sigma_output"][()])):
+        return {"neuron": "sigma", "message_bits": bits, "vth": 0, "bias_exp": SCALE_EXP}
+    vth = _int_scalar(where, neuron, "vThMant")
+    if not 0 <= vth <= SDNN_VTH_MAX:
+        raise TargetError(f"{where}: SDNN vThMant = {vth} is outside [0, {SDNN_VTH_MAX}] (vThMant << 12 is an int32)")
+    return {"neuron": "sigma_delta", "message_bits": bits, "vth": vth, "bias_exp": SCALE_EXP}
+
+
 def _int_scalar(where: str, group: h5py.Group, key: str) -> int:
     """One integer (netx stores neuron parameters as integer scalars); text, floats or arrays are refused."""
     value = np.asarray(group[key][()])
@@ -203,12 +228,15 @@ def _int_scalar(where: str, group: h5py.Group, key: str) -> int:
 
 
 def read_netx(path: str | Path, input_shape: tuple[int, ...] | None = None, reset_interval: int = 0,
-              reset_offset: int = 0) -> QNetwork:
+              reset_offset: int = 0, input_message_bits: int | None = None) -> QNetwork:
     """A `QNetwork` from a lava-dl netx HDF5 file, with netx's and Lava's weight handling applied;
     TargetError naming the file when it is not one or is damaged.
 
     input_shape [C, H, W] or [n]: for a file without an input layer (one with it must agree);
-    reset_interval > 0: netx's LIFReset phases (module docstring), reset_offset as netx takes it.
+    reset_interval > 0: netx's LIFReset phases (module docstring), reset_offset as netx takes it
+    (netx ignores it for sigma-delta layers, with a warning: so does this reader);
+    input_message_bits: netx's, the width of graded input messages (0: binary spikes); None takes 16,
+    what an SDNN Input block sends, when the first layer is sigma-delta, else 0.
     """
     if reset_interval < 0 or reset_offset < 0:
         raise TargetError(f"{path}: reset interval {reset_interval} and offset {reset_offset} must be >= 0")
@@ -216,8 +244,10 @@ def read_netx(path: str | Path, input_shape: tuple[int, ...] | None = None, rese
         net = _read_netx(Path(path), None if input_shape is None else tuple(int(s) for s in input_shape))
         if reset_interval:
             for k, layer in enumerate(net.layers):
-                layer.reset_interval = int(reset_interval)
-                layer.reset_offset = int(reset_offset) + 1 + k
+                if layer.neuron not in SIGMA_DELTA:
+                    layer.reset_interval = int(reset_interval)
+                    layer.reset_offset = int(reset_offset) + 1 + k
+        _graded_inputs(net, input_message_bits)
         return net
     except TargetError:
         raise
@@ -262,6 +292,10 @@ def _read_netx(path: Path, given_shape: tuple[int, ...] | None) -> QNetwork:
                 shape = out_shape
                 if "neuron" in group:
                     params = _neuron_params(where, group)
+                    if params.get("neuron") in SIGMA_DELTA:
+                        raise TargetError(f"{where}: an SDNN input layer (netx's Delta encoder Input block) is not "
+                                          f"supported; lava-dl runs such a network with skip_layers=1 on graded "
+                                          f"input: remove layer/{key} and give its graded messages as input")
                     bias = np.asarray(group["bias"][()], np.int64) if "bias" in group else None
                     layers.append(QLayer(name=f"layer/{key}", neuron_name=f"layer/{key}/neuron",
                                          kind="identity", input_shape=out_shape, output_shape=out_shape,
@@ -308,6 +342,16 @@ def _read_netx(path: Path, given_shape: tuple[int, ...] | None) -> QNetwork:
         if input_shape is None or not layers:
             raise TargetError(f"{path}: netx network needs at least one conv or dense layer")
     return QNetwork(layers=layers, input_shape=input_shape)
+
+
+def _graded_inputs(net: QNetwork, input_message_bits: int | None) -> None:
+    """Each synapse takes graded messages where what feeds it sends them (netx's input_message_bits chain)."""
+    if input_message_bits is None:
+        input_message_bits = DEFAULT_MESSAGE_BITS if net.layers[0].neuron in SIGMA_DELTA else 0
+    bits = int(input_message_bits)
+    for layer in net.layers:
+        layer.graded_input = bits > 0
+        bits = layer.message_bits
 
 
 def _whole(where: str, values) -> np.ndarray:

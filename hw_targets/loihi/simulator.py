@@ -18,7 +18,12 @@ timesteps is one batched matrix product over [T * N] rows (float32 BLAS while ev
 an integer below 2^24, so exact; float64 otherwise), then the neuron loop runs over timesteps
 in int32 when no value can leave int32 (int64 with Lava's int32 overflow emulated otherwise).
 
-Array layouts: inputs are spikes [T, N, C, H, W] or [T, N, features]; outputs [T, N, n_out].
+Sigma-delta layers (lava-dl netx 'SDNN') run hw_targets/loihi/sigma_delta.py instead of steps 2-5;
+a synapse that takes graded messages (`QLayer.graded_input`) multiplies them with its weights, exactly
+in integers (float64 only while every partial sum stays below 2^53), with Lava's int32 wrap.
+
+Array layouts: inputs are spikes [T, N, C, H, W] or [T, N, features] (integers for a network whose
+first layer takes graded messages); outputs [T, N, n_out] (graded messages: int64).
 A network of L layers is run for T + L steps on input padded with L zero steps (`run_steps`), so that
 the last input step reaches the output; `aligned_output` cuts the output back to the T input steps.
 """
@@ -31,10 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from hw_targets.loihi.layers import QLayer, QNetwork
+from hw_targets.loihi.sigma_delta import NEURONS as SIGMA_DELTA, SigmaDeltaTrace, sigma_delta_steps
 
 UV_MAX = 2 ** 23            # 24-bit signed state
 DECAY_UNITY = 4096          # 12-bit decays
 FLOAT32_EXACT = 2 ** 24     # integers below this add exactly in float32
+FLOAT64_EXACT = 2 ** 53     # and in float64
 ROW_CHUNK_VALUES = 1 << 23  # im2col values per chunk (32 MB of float32)
 
 
@@ -100,7 +107,9 @@ def synaptic_input(layer: QLayer, spikes: np.ndarray, out: np.ndarray | None = N
     """
     rows = spikes.shape[0]
     if out is None:
-        out = np.zeros((rows, layer.n_out), activation_dtype(layer))
+        out = np.zeros((rows, layer.n_out), np.int64 if layer.graded_input else activation_dtype(layer))
+    if not layer.graded_input and spikes.dtype != bool:
+        spikes = spikes != 0                      # Lava casts a binary synapse's input to bool
     if layer.kind == "identity":                  # netx input neuron: a_in is the spike itself
         out[:] = spikes
         return out
@@ -108,12 +117,22 @@ def synaptic_input(layer: QLayer, spikes: np.ndarray, out: np.ndarray | None = N
     if active.size == 0:
         return out
     bound = _abs_bound(layer)
+    if layer.graded_input:
+        bound *= max(1, int(np.abs(spikes[active]).max()))
+        if bound >= FLOAT64_EXACT:
+            raise ValueError(f"layer {layer.name!r}: graded input up to a sum of {bound} exceeds the 2^53 this "
+                             f"simulator computes exactly")
     dtype = np.float32 if bound < FLOAT32_EXACT else np.float64
     if layer.kind == "dense":
         w = layer.weight.astype(dtype)
         acc = (spikes[active].astype(dtype) @ w.T).astype(np.int64)     # exact integers: no rounding needed
         e = layer.weight_exp
-        out[active] = (acc << e) if e > 0 else (acc >> -e)
+        if layer.graded_input and bound >= 2 ** 31:
+            acc = _int32(acc)                     # Lava's W . s is an int32 product: it wraps before the shift
+        acc = (acc << e) if e > 0 else (acc >> -e)
+        if layer.graded_input and e > 0:
+            acc = _int32(acc)                     # and its int32 left shift wraps too
+        out[active] = acc
         return out
     cin, h, w_ = layer.input_shape
     cout = layer.output_shape[0]
@@ -152,12 +171,13 @@ class NeuronTrace:
 
 @dataclass
 class LayerActivity:
-    """What one layer did over the run: inputs, activity and outputs (bool [T, N, n])."""
+    """What one layer did over the run: inputs, activity and outputs ([T, N, n]: bool spikes, or int64
+    graded messages where a layer sends them; a message is a nonzero value)."""
 
     spikes_in: np.ndarray
     active: np.ndarray
     spikes_out: np.ndarray
-    trace: NeuronTrace | None = None
+    trace: NeuronTrace | SigmaDeltaTrace | None = None
 
 
 def neuron_steps(layer: QLayer, a_in: np.ndarray, record: bool = False, count_active: bool = True
@@ -237,24 +257,29 @@ def simulate(net: QNetwork, spikes: np.ndarray, record: bool = False,
              observe: Callable[[int, LayerActivity], None] | None = None) -> tuple[np.ndarray, list[NeuronTrace]]:
     """Run `net` on input spikes [T, N, *input_shape] for T + L steps (zero-padded).
 
-    Returns output spikes bool [T + L, N, n_out] and, with record=True, each layer's u/v trace.
+    Returns output spikes bool [T + L, N, n_out] (int64 graded messages from a sigma-delta output layer)
+    and, with record=True, each layer's u/v trace (sigma/act for a sigma-delta layer).
     `observe(k, activity)` sees each layer's activity (for counters) before it is dropped.
     """
     spikes = np.asarray(spikes)
     steps, n = spikes.shape[:2]
     total = run_steps(net, steps)
-    flat = np.zeros((total, n, int(np.prod(spikes.shape[2:]))), bool)
-    flat[:steps] = spikes.reshape(steps, n, -1) != 0
+    graded = bool(net.layers) and net.layers[0].graded_input
+    flat = np.zeros((total, n, int(np.prod(spikes.shape[2:]))), np.int64 if graded else bool)
+    flat[:steps] = spikes.reshape(steps, n, -1) if graded else spikes.reshape(steps, n, -1) != 0
     traces = []
     for k, layer in enumerate(net.layers):
         if flat.shape[2] != layer.n_in:
             raise ValueError(f"layer {layer.name!r} expects {layer.n_in} inputs, got {flat.shape[2]}")
-        a_in = np.zeros((total, n, layer.n_out), activation_dtype(layer))
+        a_in = np.zeros((total, n, layer.n_out), np.int64 if layer.graded_input else activation_dtype(layer))
         if delay(layer):                    # one step of synaptic delay: step t's spikes reach the neuron at t + 1
             synaptic_input(layer, flat[:-1].reshape((total - 1) * n, -1), out=a_in[1:].reshape((total - 1) * n, -1))
         else:
             synaptic_input(layer, flat.reshape(total * n, -1), out=a_in.reshape(total * n, -1))
-        out, active, trace = neuron_steps(layer, a_in, record, count_active=observe is not None)
+        if layer.neuron in SIGMA_DELTA:
+            out, active, trace = sigma_delta_steps(layer, a_in, record, count_active=observe is not None)
+        else:
+            out, active, trace = neuron_steps(layer, a_in, record, count_active=observe is not None)
         if observe is not None:
             observe(k, LayerActivity(flat, active, out, trace))
         if record:

@@ -58,6 +58,9 @@ def export_files(graph: nir.NIRGraph, out_dir: Path, chip: TrueNorthChip = DEFAU
     write_network(net, out_dir / CORES_FILE)
     ranc_note = _ranc_files(net, out_dir, ranc, int(timesteps or 1), files)
     summary = {"files": files, **net.summary(), "quantization": quant}
+    ternarised = ternarised_changes(quant)
+    if ternarised:
+        summary["changes"] = ternarised
     if timesteps:
         summary["ticks_per_inference"] = net.ticks_per_inference(int(timesteps))
     if ranc_note:
@@ -82,6 +85,18 @@ def _ranc_files(net: CoreNetwork, out_dir: Path, ranc: str, timesteps: int, file
                 f"export with --ranc yes to force)")
     files.update(write_ranc(net, out_dir, timesteps=timesteps))
     return None
+
+
+def ternarised_changes(quant: list[dict]) -> list[str]:
+    """One line per layer whose weights were not ternary already: TWN ternarisation changed them
+    (quantize.py), so the export is not exact there (export.json's `changes`)."""
+    lines = []
+    for row in quant:
+        exact, channels = int(row.get("exact_ternary_channels", 0)), int(row.get("channels", 0))
+        if channels and exact < channels:
+            lines.append(f"TrueNorth layer {row['layer']!r}: weights of {channels - exact} of {channels} output "
+                         f"channels ternarised (TWN rule, threshold 0.7 x mean |w|): not exact")
+    return lines
 
 
 def summary_text(summary: dict) -> str:
