@@ -40,6 +40,8 @@ def enabled() -> bool:
 def unsupported(net: QNetwork) -> str | None:
     """Why the kernels cannot run `net` bit-exactly (then the reference does), or None."""
     for layer in net.layers:
+        if layer.neuron != "cuba" or layer.graded_input:
+            return f"layer {layer.name!r}: sigma-delta neuron or graded input (the kernels count binary spikes)"
         bias = layer.effective_bias()
         if bias.size and int(np.abs(bias).max()) >= 2 ** 31:
             return f"layer {layer.name!r}: a bias beyond int32"

@@ -60,6 +60,7 @@ def _group_sums(flags: np.ndarray, tally: Tally) -> np.ndarray:
 def reference_totals(tally: Tally, act: LayerActivity) -> LayerTotals:
     """The tally's sums from a layer's activity bool [S, N, n] (spikes in, active, spikes out)."""
     steps, n = act.spikes_out.shape[:2]
-    spikes_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1), dtype=np.int64)
+    # a graded (sigma-delta) message counts once, whatever its value: only where it is nonzero
+    spikes_in = sp.csr_matrix(act.spikes_in.reshape(steps * n, -1) != 0, dtype=np.int64)
     inputs = np.asarray((spikes_in @ tally.inputs).toarray(), np.int64).reshape(steps, n, -1)
-    return LayerTotals(inputs, _group_sums(act.active, tally), _group_sums(act.spikes_out, tally))
+    return LayerTotals(inputs, _group_sums(act.active, tally), _group_sums(act.spikes_out != 0, tally))
