@@ -87,11 +87,30 @@ def json_ready(value: object) -> object:
     return value
 
 
+def _plain(value: object) -> object:
+    """json.dumps' hook for what it cannot write itself (json_ready's conversions, one value at a time)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bytes):
+        return value.decode("utf8", "replace")
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
 def write_json(path: str | Path, data: object, indent: int | None = 2, sort_keys: bool = False) -> Path:
     """`data` as JSON (numpy values made plain); gzip-ed when the name ends in .gz; indent None: compact."""
     path = Path(path)
     separators = (",", ":") if indent is None else None
-    text = json.dumps(json_ready(data), indent=indent, sort_keys=sort_keys, separators=separators) + "\n"
+    options = dict(indent=indent, sort_keys=sort_keys, separators=separators)
+    try:
+        # the hook converts only what json cannot write: walking every element of a large nested
+        # list in Python first (json_ready) took most of a TrueNorth export's time
+        text = json.dumps(data, default=_plain, **options) + "\n"
+    except TypeError:            # keys json refuses (numpy integers): convert everything first
+        text = json.dumps(json_ready(data), **options) + "\n"
     if path.suffix == ".gz":
         payload = gzip.compress(text.encode(), compresslevel=6, mtime=0)
         return atomic_write(path, lambda tmp: tmp.write_bytes(payload))

@@ -44,6 +44,9 @@ class DemoConfig:
 
 
 MODELS = ("snn-deployable", "cnn-dvs", "cnn-rgb")
+# Longest first, so that two processes finish close together (a fresh clone on 2 cores, quiet:
+# snn-deployable 113 s, cnn-rgb 63 s, snn-truenorth 56 s, cnn-dvs 53 s); a model not listed goes first.
+TRAINING_ORDER = ("snn-deployable", "cnn-rgb", "snn-truenorth", "cnn-dvs")
 TRUENORTH_MODEL = "snn-truenorth"
 
 
@@ -154,8 +157,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     exported = target_models()
     models = list(dict.fromkeys([*MODELS, *(model for _, model in exported)]))
     workers, threads = training_workers(len(models))
-    # the longest first, so the short ones fill in beside it
-    models.sort(key=lambda m: -int(_train_options(m, c)[1]) - int(m.startswith("snn")) * 100)
+    models.sort(key=lambda m: TRAINING_ORDER.index(m) if m in TRAINING_ORDER else -1)
     run.steps_in_parallel([(f"train-{model}", ["train", "--model", model, "--data", data,
                                                "--out", str(out / "train" / model), "--seed", str(c.seed),
                                                "--hidden", str(c.hidden), "--downsample", str(c.downsample),
