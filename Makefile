@@ -60,8 +60,8 @@ lava-env:
 	fi
 
 # RANC (UA-RCL/RANC, C++, MIT), the external TrueNorth reference of the cross-check tests and the TrueNorth
-# benchmark, built from ../shared/ranc into a cache folder keyed by a hash of its sources (like the Lava
-# venv: every clone and CI run reuses it). SNN_DEPLOY_RANC_SIM=/path/to/ranc_sim uses a binary built elsewhere.
+# benchmark, built from $SNN_DEPLOY_SHARED/ranc (default: the shared folder beside the checkout) into a
+# cache folder keyed by a hash of its sources (like the Lava venv: every clone and CI run reuses it). SNN_DEPLOY_RANC_SIM=/path/to/ranc_sim uses a binary built elsewhere.
 RANC_SRC   ?= $(or $(SNN_DEPLOY_SHARED),$(CURDIR)/../shared)/ranc
 RANC_CACHE := $(or $(XDG_CACHE_HOME),$(HOME)/.cache)/snn-deploy
 RANC_KEY    = $(shell find '$(RANC_SRC)' -type f 2>/dev/null | LC_ALL=C sort | xargs -r cat | sha256sum | cut -c1-12)

@@ -1,6 +1,6 @@
 """Cross-check against the open RANC simulator (UA-RCL/RANC) when its binary is available.
 
-`make test` builds it from ../shared/ranc (UA-RCL/RANC's simulator/) into ~/.cache/snn-deploy and points
+`make test` builds it from $SNN_DEPLOY_SHARED/ranc (UA-RCL/RANC's simulator/) into ~/.cache/snn-deploy and points
 SNN_DEPLOY_RANC_SIM at `ranc_sim` (`make ranc-sim`); without a binary this test is skipped.
 """
 
