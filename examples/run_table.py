@@ -296,7 +296,7 @@ def run(argv=None) -> int:
     write_json(out / "table.json", payload)
     text = markdown(rows, always_stop, args, command)
     if missing:
-        text += "\nNot run (out of time): " + ", ".join(missing) + "\n"
+        text += "\nNo results (not run yet, or the run failed: see its log): " + ", ".join(missing) + "\n"
     atomic_write(out / "table.md", lambda tmp: tmp.write_text(text))
     print(text)
     return 0

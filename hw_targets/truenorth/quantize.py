@@ -111,10 +111,19 @@ def _memoryless_scale_limit(alpha_eff: np.ndarray, bias: np.ndarray, threshold: 
     return np.maximum(np.floor(room / np.maximum(need, 1e-30)), 1).astype(np.int64)
 
 
-def _memoryless_params(thr: np.ndarray, bias_int: np.ndarray, chip: TrueNorthChip,
-                       neuron_name: str) -> tuple[NeuronParams, np.ndarray]:
-    """(neuron parameters, bias-axon weights) of Eedn-style memoryless neurons (see module doc)."""
+def _memoryless_params(thr: np.ndarray, bias_int: np.ndarray, chip: TrueNorthChip, neuron_name: str,
+                       reach_up: np.ndarray, reach_down: np.ndarray) -> tuple[NeuronParams, np.ndarray]:
+    """(neuron parameters, bias-axon weights) of Eedn-style memoryless neurons (see module doc).
+
+    reach_up, reach_down: per neuron, the most its inputs can add (K x its positive synapses) and take
+    away (K x its negative ones) in one tick.
+    """
     offset = bias_int - thr + 1                        # spike iff sum + offset >= 1
+    # A neuron whose inputs cannot lift it to the threshold never fires, one they cannot pull below it
+    # always fires (trained nets have both); any offset beyond that reach decides alike, so it is
+    # brought to the nearest such value, which the leak and bias weight can hold where the raw one cannot.
+    offset = np.where(offset + reach_up < 1, np.maximum(offset, -reach_up), offset)
+    offset = np.where(offset - reach_down >= 1, np.minimum(offset, 1 + reach_down), offset)
     low, high = -(2 ** (chip.leak_bits - 1)), 2 ** (chip.leak_bits - 1) - 1
     leak = np.clip(offset, low, high)
     axon = offset - leak
@@ -205,7 +214,10 @@ def _integer_neurons(name: str, node: nir.NIRNode, synapses: _Ternary, dt: float
     bias_int = bias_int if memoryless else np.clip(bias_int, -chip.max_weight, chip.max_weight)
     rounding = float(np.max(np.abs(bias_int - bias_exact) / np.maximum(scale, 1e-30))) if n_out else 0.0
     if memoryless:
-        params, bias_int = _memoryless_params(thr, bias_int, chip, name)
+        signs = synapses.signs.tocsr()
+        positive = np.asarray((signs > 0).sum(axis=1)).ravel()
+        negative = np.asarray((signs < 0).sum(axis=1)).ravel()
+        params, bias_int = _memoryless_params(thr, bias_int, chip, name, k * positive, k * negative)
     else:
         params = NeuronParams.deterministic(threshold=np.minimum(thr, chip.max_threshold), reset_value=reset,
                                             reset_mode=RESET_NORMAL, neg_threshold=chip.max_threshold,
