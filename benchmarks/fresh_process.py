@@ -31,9 +31,12 @@ print("BENCH " + json.dumps({"rc": rc, "seconds": time.perf_counter() - start, "
 
 def simulate(source: Path, spikes_file: Path, samples: int, out: Path, tree: Path = ROOT,
              env: dict[str, str] | None = None) -> dict:
-    """`snn-deploy simulate SOURCE --input SPIKES --samples N --out OUT` run from checkout `tree`:
-    {"rc", "seconds", "peak_mb"}; RuntimeError with its output when it fails."""
-    argv = ["simulate", str(source), "--input", str(spikes_file), "--samples", str(samples), "--out", str(out)]
+    """`snn-deploy simulate SOURCE --input SPIKES --limit N --json OUT` run from checkout `tree`:
+    {"rc", "seconds", "peak_mb"}; RuntimeError with its output when it fails. An older checkout, from
+    before the one command-line vocabulary (issue 17), takes `--samples N --out OUT` instead."""
+    current = "--limit" in (tree / "toolchain" / "commands" / "simulate.py").read_text()
+    limit, record = ("--limit", "--json") if current else ("--samples", "--out")
+    argv = ["simulate", str(source), "--input", str(spikes_file), limit, str(samples), record, str(out)]
     proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(tree), *argv], capture_output=True, text=True,
                           env={**os.environ, **(env or {})}, cwd=tree)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
