@@ -28,12 +28,13 @@ test: $(STAMP) lava-env ranc-sim browser
 	  $(PY) -m pytest -n 2 --dist loadgroup -q tests
 
 # Debian's chromium for the test that renders report.html in a real browser. Installed once where
-# apt-get runs as root (CI machines); anywhere else, or offline, that test is skipped.
+# apt-get runs as root (CI machines); anywhere else, or offline (apt gives up after its timeouts),
+# that test is skipped.
 browser:
 	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	  echo "browser: installing Debian's chromium"; \
-	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+	  { timeout 300 apt-get update -qq && DEBIAN_FRONTEND=noninteractive timeout 600 apt-get install -y -qq chromium >/dev/null; } \
 	  || echo "browser: chromium could not be installed; the headless-browser test will be skipped"; \
 	else echo "browser: no chromium (apt-get install chromium); the headless-browser test will be skipped"; fi
 
