@@ -70,25 +70,9 @@ def write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
-def json_ready(value: object) -> object:
-    """`value` with numpy scalars and arrays, byte strings, tuples and paths made plain JSON values."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return json_ready(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, bytes):
-        return value.decode("utf8", "replace")
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
 def _plain(value: object) -> object:
-    """json.dumps' hook for what it cannot write itself (json_ready's conversions, one value at a time)."""
+    """A numpy scalar or array, byte string or path as a plain JSON value (json.dumps' hook: it is
+    called only for what json cannot write itself); TypeError for anything else."""
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -98,6 +82,18 @@ def _plain(value: object) -> object:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+def json_ready(value: object) -> object:
+    """`value` with numpy scalars and arrays, byte strings, tuples and paths made plain JSON values."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    try:
+        return _plain(value)
+    except TypeError:
+        return value
 
 
 def write_json(path: str | Path, data: object, indent: int | None = 2, sort_keys: bool = False) -> Path:

@@ -75,11 +75,14 @@ class DemoRun:
         seconds = time.perf_counter() - started
         if code != 0:
             raise ToolchainError(f"demo step {name!r} failed (exit {code}): snn-deploy {' '.join(argv)}")
-        self.manifest.steps.append(Step(name=name, config={"argv": argv}, seed=seed,
+        self.record(name, {"argv": argv}, outputs, seconds, seed)
+
+    def record(self, name: str, config: dict, outputs: list[Path], seconds: float, seed: int | None) -> None:
+        """Add a finished step to the manifest and rewrite it."""
+        self.manifest.steps.append(Step(name=name, config=config, seed=seed,
                                         outputs=[str(p.relative_to(self.out)) for p in outputs],
                                         seconds_measured=round(seconds, 3)))
         self.manifest.write(self.out)
-
 
     def steps_in_parallel(self, steps: list[tuple[str, list[str], list[Path]]], workers: int,
                           seed: int | None = None) -> None:
@@ -107,10 +110,7 @@ class DemoRun:
         with ThreadPoolExecutor(max_workers=workers) as pool:
             finished = list(pool.map(one, steps))
         for name, argv, outputs, seconds in finished:
-            self.manifest.steps.append(Step(name=name, config={"argv": argv, "parallel_workers": workers}, seed=seed,
-                                            outputs=[str(p.relative_to(self.out)) for p in outputs],
-                                            seconds_measured=round(seconds, 3)))
-        self.manifest.write(self.out)
+            self.record(name, {"argv": argv, "parallel_workers": workers}, outputs, seconds, seed)
 
 
 def training_workers(models: int) -> tuple[int, int]:
