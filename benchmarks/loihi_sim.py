@@ -144,8 +144,15 @@ def network_rows(label: str, net_file: Path, x: np.ndarray, spikes_file: Path, a
     rec = compiled["record"]
     synops = sum(layer["synaptic_operations"] for layer in rec["layers"])
     spikes = sum(layer["spikes_out"] for layer in rec["layers"])
-    rows.append((f"ours, snn-deploy simulate, compiled ({len(x)})", len(x) / compiled["seconds"],
+    rows.append((f"ours, snn-deploy simulate, compiled ({len(x)}), incl. start", len(x) / compiled["seconds"],
                  compiled["peak_mb"]))
+    # steady state, as Lava's is taken: the marginal cost of a sample, from the same command on half
+    # the samples (what start-up, loading, mapping and compiled-code loading cost cancels out)
+    half = len(x) // 2
+    short = min((cli_run(net_file, spikes_file, half) for _ in range(2)), key=lambda r: r["seconds"])
+    long_seconds = min(compiled["seconds"], cli_run(net_file, spikes_file, len(x))["seconds"])
+    steady = (len(x) - half) / max(long_seconds - short["seconds"], 1e-9)
+    rows.append((f"ours, snn-deploy simulate, steady state ({half} -> {len(x)})", steady, None))
     ref_n = min(args.reference_samples, len(x))
     reference = cli_run(net_file, spikes_file, ref_n, engine="numpy")
     rows.append((f"ours, snn-deploy simulate, numpy reference ({ref_n})", ref_n / reference["seconds"],
@@ -182,7 +189,7 @@ def network_rows(label: str, net_file: Path, x: np.ndarray, spikes_file: Path, a
             print(f"SpikingJelly not importable ({exc}): float rows skipped")
             break
     info.update(synops=synops, spikes=spikes, rows=rows, lava=lava_steady, identical=identical, sj=sj,
-                compiled=len(x) / compiled["seconds"], reference=ref_n / reference["seconds"],
+                compiled=len(x) / compiled["seconds"], steady=steady, reference=ref_n / reference["seconds"],
                 before=ref_n / before["seconds"] if before else None, cores=network.mapping.total_cores,
                 layers=len(net.layers), steps=steps, macs=dense_macs(network) * steps)
     print(f"\n== {label}: {len(net.layers)} layers, {network.mapping.total_cores} cores, T = {args.timesteps} "
@@ -199,7 +206,10 @@ def network_rows(label: str, net_file: Path, x: np.ndarray, spikes_file: Path, a
         ratios.append(f"/ Lava steady state {info['compiled'] / lava_steady:.0f}x (output spikes identical to "
                       f"Lava's: {identical})")
     ratios += [f"/ SpikingJelly {k} {info['compiled'] / v:.2f}x" for k, v in sj.items()]
-    print("ratios: " + "; ".join(ratios))
+    print("ratios, snn-deploy simulate incl. start: " + "; ".join(ratios))
+    steady_ratios = [f"/ Lava steady state {steady / lava_steady:.0f}x"] if lava_steady else []
+    steady_ratios += [f"/ SpikingJelly {k} {steady / v:.2f}x" for k, v in sj.items()]
+    print("ratios, snn-deploy simulate steady state (counters on): " + "; ".join(steady_ratios))
     return info
 
 

@@ -41,7 +41,8 @@ def conv_synapses(in_shape: Shape, kernel_shape: Shape, stride: Sequence[int], p
     """Every synapse of a 2-D convolution on flattened [C, H, W] arrays.
 
     Returns (output index, input index, flat index into the kernel [C_out, C_in/groups, kh, kw],
-    output shape [C_out, Ho, Wo]), int64 arrays of equal length. Padded positions have no synapse.
+    output shape [C_out, Ho, Wo]), int64 arrays of equal length, ordered by output index and, within
+    an output, by input index. Padded positions have no synapse.
     """
     cin, h, w = in_shape
     cout, cin_g, kh, kw = kernel_shape
@@ -57,4 +58,5 @@ def conv_synapses(in_shape: Shape, kernel_shape: Shape, stride: Sequence[int], p
     rows = np.broadcast_to((co * oh + oy) * ow + ox, shape)[valid]
     cols = np.broadcast_to((ci * h + iy) * w + ix, shape)[valid]
     kidx = np.broadcast_to(((co * cin_g + cl) * kh + ky) * kw + kx, shape)[valid]
-    return rows.astype(np.int64), cols.astype(np.int64), kidx.astype(np.int64), (cout, oh, ow)
+    return (rows.astype(np.int64, copy=False), cols.astype(np.int64, copy=False),
+            kidx.astype(np.int64, copy=False), (cout, oh, ow))

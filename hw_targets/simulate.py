@@ -65,7 +65,9 @@ def simulate(source: str | Path, inputs: InputSets, preset: str | Path | None = 
     labels = {name: _checked_labels(y, len(spikes[name]), name) for name, (_, y) in inputs.items()}
     n_classes = deployment.classes()
     target.load_preset(preset)                         # an unknown preset fails before any work
-    all_spikes = np.concatenate(list(spikes.values())) if spikes else np.zeros(0)
+    # one set (an --input file) is run as it is: concatenating copied the whole input
+    all_spikes = (next(iter(spikes.values())) if len(spikes) == 1 else
+                  np.concatenate(list(spikes.values())) if spikes else np.zeros(0))
     if all_spikes.shape[0] == 0:
         raise TargetError("no input samples to simulate")
     chunks = split_samples(all_spikes, chunk_samples or len(all_spikes), BATCH if chunk_samples else 1)

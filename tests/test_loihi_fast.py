@@ -150,9 +150,13 @@ def test_reference_int32_and_int64_paths_agree_where_v_leaves_int32():
 @pytest.mark.parametrize("case", ["typical", "input-layer"])
 def test_counter_sums_equal_reference_totals(case):
     net = random_network(7, input_layer=case == "input-layer")
-    mapping = map_network(net)
-    x = _spikes(7, net)
-    meter = LoihiMeter(net, mapping, list(PRESETS.values()), run_steps(net, x.shape[0]))
+    reference = _assert_same_totals(net, _spikes(7, net))
+    assert sum(int(t.inputs.sum()) for t in reference) > 0
+
+
+def _assert_same_totals(net: QNetwork, x: np.ndarray) -> list:
+    """Both engines' counter sums of a run are equal; the reference's, per layer."""
+    meter = LoihiMeter(net, map_network(net), list(PRESETS.values()), run_steps(net, x.shape[0]))
     tallies = meter.tallies()
     reference, compiled = [], []
     simulate(net, x, observe=lambda k, act: reference.append(reference_totals(tallies[k], act)))
@@ -160,7 +164,7 @@ def test_counter_sums_equal_reference_totals(case):
     for k, (a, b) in enumerate(zip(reference, compiled)):
         for key in ("inputs", "active", "spikes"):
             assert np.array_equal(getattr(a, key), getattr(b, key)), f"layer {k}: {key} differ"
-    assert sum(int(t.inputs.sum()) for t in reference) > 0
+    return reference
 
 
 def test_simulate_export_records_the_same_counters_on_both_engines(tmp_path, monkeypatch):
@@ -183,3 +187,21 @@ def test_unsupported_networks_are_named():
     big = dataclasses.replace(net.layers[0], bias=np.full(net.layers[0].n_out, 2 ** 30), bias_exp=6)
     assert "bias" in fast.unsupported(QNetwork(layers=[big, *net.layers[1:]], input_shape=net.input_shape))
     assert fast.unsupported(net) is None
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_quiet_steps_the_kernel_skips_leave_the_run_and_counters_unchanged(seed):
+    """No bias, input that starts late and stops early, resets: the kernel skips a layer's steps while
+    nothing has reached it since its last reset; spikes, u, v and counters still equal the reference's."""
+    net = random_network(seed, resets=True, input_layer=seed == 2)
+    for layer in net.layers:
+        layer.bias = np.zeros_like(layer.bias)
+        layer.weight = np.abs(layer.weight)        # excitatory, low thresholds: input alone makes spikes
+        layer.vth = 0                              # the edge of the skip rule: v = 0 must not spike
+    x = _spikes(seed, net, steps=9, rate=0.7)
+    x[:3] = False
+    x[6:] = False
+    _assert_same_run(net, x)
+    reference = _assert_same_totals(net, x)
+    assert all(int(t.spikes.sum()) > 0 for t in reference)
+    assert not any(t.active[:3].any() for t in reference)          # the silent steps: nothing to do

@@ -99,3 +99,40 @@ def test_export_chips_option_limits_the_mapping(tmp_path, capsys):
     assert "--chips must be at least 1, got 0" in capsys.readouterr().err
     assert main(args + ["--chips", "2", "--out", str(tmp_path / "two")]) == 0
     assert json.loads((tmp_path / "two" / "mapping.json").read_text())["chips"] == 2
+
+
+@pytest.mark.parametrize("value", [2, -1, 0.5, np.nan])
+def test_simulate_refuses_non_binary_input_naming_a_value_and_where(export_dir, capsys, value):
+    root = export_dir
+    x = synthetic.random_spikes(0, 2, 4, (2, 24, 16)).astype(np.float64)
+    x[1, 2, 0, 3, 5] = value
+    np.savez(root / "graded.npz", input=x)
+    assert main(["simulate", str(root / "exp"), "--input", str(root / "graded.npz")]) == 1
+    err = capsys.readouterr().err
+    assert "values other than 0 and 1" in err and "[1, 2, 0, 3, 5]" in err and "Traceback" not in err
+
+
+def test_simulate_takes_binary_input_of_any_number_type(export_dir, capsys):
+    root = export_dir
+    x = synthetic.random_spikes(0, 2, 4, (2, 24, 16))
+    for dtype in (bool, np.uint8, np.int64, np.float32):
+        np.savez(root / "typed.npz", input=x.astype(dtype))
+        assert main(["simulate", str(root / "exp"), "--input", str(root / "typed.npz"), "--json",
+                     str(root / "typed.json"), "--force"]) == 0
+
+
+def test_npz_members_are_mapped_when_stored_and_read_when_compressed(tmp_path):
+    from toolchain.npz_file import load_arrays
+
+    x = synthetic.random_spikes(0, 3, 4, (2, 6, 5))
+    labels = np.array([0, 1, 1])
+    np.savez(tmp_path / "stored.npz", input=x, labels=labels)
+    np.savez_compressed(tmp_path / "packed.npz", input=x, labels=labels)
+    stored, packed = load_arrays(tmp_path / "stored.npz"), load_arrays(tmp_path / "packed.npz")
+    assert isinstance(stored["input"], np.memmap) and not isinstance(packed["input"], np.memmap)
+    for arrays in (stored, packed):
+        assert np.array_equal(arrays["input"], x) and np.array_equal(arrays["labels"], labels)
+    fortran = np.asfortranarray(np.arange(12).reshape(3, 4))
+    np.savez(tmp_path / "fortran.npz", a=fortran, empty=np.zeros((0, 3)))
+    loaded = load_arrays(tmp_path / "fortran.npz")
+    assert np.array_equal(loaded["a"], fortran) and loaded["empty"].shape == (0, 3)

@@ -106,3 +106,14 @@ def test_pooled_report_without_auc_uses_its_parts():
     assert "AUC" in M.did_not_learn(pooled, [silent, silent])
     good = _report(labels, labels, [float(v) for v in labels])
     assert M.did_not_learn(M.pooled_report([good, good]), [good, good]) is None
+
+
+def test_average_ranks_match_scipy_with_ties():
+    from scipy.stats import rankdata
+
+    from toolchain.metrics import average_ranks
+
+    rng = np.random.default_rng(3)
+    for size in (0, 1, 2, 7, 40):
+        values = rng.integers(0, 4, size).astype(np.float64)     # few distinct values: many ties
+        assert np.array_equal(average_ranks(values), rankdata(values))

@@ -14,11 +14,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import rankdata
 
 
 def _as_labels(y: np.ndarray) -> np.ndarray:
     return np.asarray(y).astype(np.int64).ravel()
+
+
+def average_ranks(values: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of values, ties sharing the mean of their ranks (scipy.stats.rankdata's default;
+    written out because importing scipy.stats costs a second or two at every command start)."""
+    values = np.asarray(values).ravel()
+    order = np.argsort(values, kind="stable")
+    sorted_values = values[order]
+    starts = np.flatnonzero(np.r_[True, sorted_values[1:] != sorted_values[:-1]])
+    ends = np.r_[starts[1:], values.size]
+    mean_rank = (starts + ends + 1) / 2.0                  # mean of the 1-based ranks starts+1 .. ends
+    ranks = np.empty(values.size, np.float64)
+    ranks[order] = np.repeat(mean_rank, ends - starts)
+    return ranks
 
 
 def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
@@ -50,7 +63,7 @@ def roc_auc(y_true: np.ndarray, scores: np.ndarray) -> float:
     n_neg = len(t) - n_pos
     if n_pos == 0 or n_neg == 0:
         return float("nan")
-    ranks = rankdata(s)     # average ranks for ties
+    ranks = average_ranks(s)
     u = ranks[t == 1].sum() - n_pos * (n_pos + 1) / 2.0
     return float(u / (n_pos * n_neg))
 

@@ -39,6 +39,21 @@ NS = 1e-9
 PER_CORE = ("synaptic_operations", "membrane_updates_active", "spikes_out")     # also counted per core
 
 
+def _unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(index of each distinct row's first occurrence, class of every row) of small nonnegative int rows."""
+    if rows.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    radix = rows.max(axis=0).astype(np.int64) + 1
+    if rows.min() >= 0 and float(np.prod(radix.astype(np.float64))) < 2.0 ** 62:
+        keys = np.zeros(rows.shape[0], np.int64)
+        for column, size in zip(rows.T, radix):        # mixed-radix number of the row: one sortable key
+            keys = keys * size + column
+    else:
+        keys = rows
+    _, first, which = np.unique(keys, axis=0 if keys.ndim == 2 else None, return_index=True, return_inverse=True)
+    return first, which.reshape(-1)
+
+
 def barrier_ns(preset: LoihiPreset, tiles: int) -> float:
     slope = (preset.barrier_ns_32_tiles - preset.barrier_ns_1_tile) / 31.0
     return preset.barrier_ns_1_tile + slope * (max(tiles, 1) - 1)
@@ -50,7 +65,8 @@ class LoihiMeter(Meter):
     KEYS = ("synaptic_operations", "spikes_out", "membrane_updates_active", "membrane_updates_inactive", "messages",
             "messages_local", "hops_ew", "hops_ns", "hops_chip", "payload_bits")
 
-    def __init__(self, net: QNetwork, mapping: Mapping, presets: list[LoihiPreset], steps: int):
+    def __init__(self, net: QNetwork, mapping: Mapping, presets: list[LoihiPreset], steps: int,
+                 cache: dict | None = None):
         self.net, self.mapping, self.presets, self.steps = net, mapping, presets, steps
         self.samples = 0
         self.layer = [{k: np.zeros(steps) for k in self.KEYS} for _ in net.layers]
@@ -60,7 +76,9 @@ class LoihiMeter(Meter):
         self.latency_parts = {p.name: np.zeros(3) for p in presets}     # compute, routing, barrier (s, summed)
         self._work = None
         self._route = None
-        self._cache: dict = {}
+        # keyed by layer and presets: a cache shared between meters (one per chunk) of one mapping
+        self._cache: dict = {} if cache is None else cache
+        self._presets_key = tuple(self.presets)
         x, y, _ = core_position(np.arange(cores), mapping.chip)
         self.tiles = len(set(zip(x.tolist(), y.tolist())))
 
@@ -74,8 +92,9 @@ class LoihiMeter(Meter):
     def _layer_matrices(self, k: int):
         """Cached per layer: route matrix [n_in, 5 + classes] (messages, local, hops, one-hot of each
         preset's route-time class) with the classes' first column and times, and synapse counts [n_in, cores]."""
-        if k in self._cache:
-            return self._cache[k]
+        key = ("matrices", k, self._presets_key)
+        if key in self._cache:
+            return self._cache[key]
         routes = self.mapping.routes[k]
         cols = [routes.messages, routes.local, routes.hops_ew, routes.hops_ns, routes.hops_chip]
         route_classes = []
@@ -88,19 +107,39 @@ class LoihiMeter(Meter):
             onehot_r[np.arange(route_ns.size), which] = 1
             cols += list(onehot_r.T)
         matrix = np.stack(cols, axis=1).astype(np.int64)
-        self._cache[k] = (matrix, route_classes, self.mapping.layers[k].counts)
-        return self._cache[k]
+        self._cache[key] = (matrix, route_classes, self.mapping.layers[k].counts)
+        return self._cache[key]
+
+    def _route_classes(self, k: int) -> tuple[np.ndarray, sp.csr_matrix]:
+        """Layer k's route matrix as classes: (table [U, columns] of its distinct nonzero rows, one-hot
+        [n_in, U] of each input's class). A run then adds one class count per spike instead of the
+        ~6 route columns (messages, hops, route times), and `add` multiplies the counts out exactly.
+        A layer with nearly as many classes as inputs keeps its rows (identity table)."""
+        matrix, route_classes, _ = self._layer_matrices(k)
+        # a row is its 5 counts and, per preset, which route-time class it is in (one-hot columns):
+        # unique over those few columns (np.unique over all columns took half a second a layer)
+        compact = np.column_stack([matrix[:, :5]] + [matrix[:, first:first + values.size].argmax(axis=1)
+                                                      for first, values in route_classes])
+        first_of, which = _unique_rows(compact)
+        table = matrix[first_of]
+        if table.shape[0] > 8 * max(matrix.shape[1], 1):
+            return np.eye(matrix.shape[1], dtype=np.int64), sp.csr_matrix(matrix)
+        routed = table.any(axis=1)[which]                 # inputs with no route add nothing
+        rows = np.flatnonzero(routed)
+        onehot = sp.csr_matrix((np.ones(rows.size, np.int64), (rows, which[rows])), shape=(matrix.shape[0], len(table)))
+        return table, onehot
 
     def tally(self, k: int) -> Tally:
         """What layer k's run must sum for this meter: per input spike its synapses per core and its
-        routes (`_layer_matrices`' columns), per neuron its core."""
-        key = ("tally", k)
+        route class (`_route_classes`), per neuron its core."""
+        key = ("tally", k, self._presets_key)
         if key not in self._cache:
-            matrix, _, counts = self._layer_matrices(k)
+            _, _, counts = self._layer_matrices(k)
+            table, onehot = self._route_classes(k)
             lm = self.mapping.layers[k]
-            inputs = sp.hstack([counts.astype(np.int64), sp.csr_matrix(matrix)], format="csr")
-            self._cache[key] = Tally.build(inputs, lm.core_of - lm.first_core)
-        return self._cache[key]
+            inputs = sp.hstack([counts.astype(np.int64), onehot], format="csr")
+            self._cache[key] = (Tally.build(inputs, lm.core_of - lm.first_core), table)
+        return self._cache[key][0]
 
     def tallies(self) -> list[Tally]:
         return [self.tally(k) for k in range(len(self.net.layers))]
@@ -113,8 +152,10 @@ class LoihiMeter(Meter):
         """Count layer k of a batch from the per-step sums of its tally (either simulator)."""
         layer, lm = self.net.layers[k], self.mapping.layers[k]
         _, route_classes, _ = self._layer_matrices(k)
+        self.tally(k)
+        table = self._cache[("tally", k, self._presets_key)][1]
         syn_core = totals.inputs[:, :, :lm.cores].astype(np.float64)
-        routed = totals.inputs[:, :, lm.cores:].astype(np.float64)
+        routed = (totals.inputs[:, :, lm.cores:] @ table).astype(np.float64)
         active_core = totals.active.astype(np.float64)
         spikes_core = totals.spikes.astype(np.float64)
         inactive_core = lm.neurons[None, None, :] - active_core

@@ -48,6 +48,8 @@ class LoihiNetwork:
 
     net: QNetwork
     mapping: Mapping
+    # what meters derive from the mapping alone (tallies), shared by the meters of every chunk of a run
+    meter_cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @functools.cached_property
     def compiled(self) -> FastNetwork:

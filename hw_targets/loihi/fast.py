@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hw_targets import threads
+from hw_targets.geometry_kernels import offset_pairs
 from hw_targets.loihi import kernels
 from hw_targets.loihi.layers import QLayer, QNetwork
 from hw_targets.loihi.simulator import (UV_MAX, NeuronTrace, activation_dtype, delay, run_steps, synaptic_input,
@@ -206,16 +207,8 @@ _NO_ACTIVATION = np.zeros((0, 0, 0), np.int64)
 def _offset_table(size_in: int, size_out: int, k: int, stride: int, pad: int, dil: int
                   ) -> tuple[np.ndarray, np.ndarray]:
     """For every input row: the (kernel offset, output row) pairs it reaches, as CSR (ptr [size_in + 1], [P, 2])."""
-    pairs: list[list[tuple[int, int]]] = [[] for _ in range(size_in)]
-    for out in range(size_out):
-        for kk in range(k):
-            i = out * stride - pad + kk * dil
-            if 0 <= i < size_in:
-                pairs[i].append((kk, out))
-    ptr = np.zeros(size_in + 1, np.uint64)
-    ptr[1:] = np.cumsum([len(p) for p in pairs])
-    table = np.array([pair for p in pairs for pair in p], np.uint64).reshape(-1, 2)
-    return ptr, table
+    ptr, table = offset_pairs(size_in, size_out, k, stride, pad, dil)
+    return ptr.astype(np.uint64), table.astype(np.uint64)
 
 
 class FastNetwork:
@@ -251,12 +244,16 @@ def simulate(net: QNetwork | FastNetwork, spikes: np.ndarray, record: bool = Fal
     flat = np.zeros((total, n, int(np.prod(spikes.shape[2:]))), bool)
     flat[:steps] = spikes.reshape(steps, n, -1) != 0
     traces = []
+    active = None                    # spikes into the layer, when the previous layer's counters say it
     for k, compiled in enumerate(fast.layers):
         layer = compiled.layer
         if flat.shape[2] != layer.n_in:
             raise ValueError(f"layer {layer.name!r} expects {layer.n_in} inputs, got {flat.shape[2]}")
-        dense = layer.kind != "identity" and flat.size > 0 and np.count_nonzero(flat) > DENSE_SHARE * flat.size
+        if active is None:
+            active = np.count_nonzero(flat)
+        dense = layer.kind != "identity" and flat.size > 0 and active > DENSE_SHARE * flat.size
         out, totals, trace = compiled.run(flat, tallies[k] if tallies is not None else None, record, dense)
+        active = int(totals.spikes.sum()) if totals is not None else None
         if trace is not None:
             trace = NeuronTrace(_to_chw(trace.u, compiled.perm), _to_chw(trace.v, compiled.perm))
             traces.append(trace)

@@ -120,7 +120,9 @@ if numba is not None:
         counting = act_acc.shape[0] > 0
         recording = trace_u.shape[0] > 0
         precomputed = a_pre.shape[0] > 0
-        groups = gbounds.shape[0] - 1
+        # without counters the neurons are one run
+        bounds = gbounds if counting else np.array([0, n_out], np.uint64)
+        n_bounds = bounds.shape[0]
         has_bias = False
         for m in range(n_out):
             if bias[m] != 0:
@@ -131,6 +133,12 @@ if numba is not None:
             u = np.zeros(n_out, np.int32)
             v = np.zeros(n_out, np.int32)
             idx = np.empty(n_in + 1, np.uint64)
+            # While no input has reached the layer since its last reset, u and v are 0 and, without bias,
+            # stay 0 with no spike (vth >= 0: `fast.unsupported`): such steps are skipped, as the leading
+            # steps of every layer behind the delay chain are. Their outputs, counts and traces are the
+            # zeros the arrays start with.
+            quiet = True
+            prev_cnt = U(0)
             for t in range(steps):
                 cnt = _spike_indices(spikes_in[t, n], idx)
                 if counting:
@@ -155,32 +163,38 @@ if numba is not None:
                 if reset_interval > 0 and (t + 1) % reset_interval == reset_offset % reset_interval:
                     u[:] = 0
                     v[:] = 0
+                    quiet = True
                 bias_on = has_bias and t >= bias_onset
-                if counting:
-                    for g in range(groups):
-                        if bias_on:                # a bias makes every compartment update
-                            act_acc[t, n, g] += np.int64(gbounds[g + 1] - gbounds[g])
-                        else:
-                            c = 0
-                            for m in range(gbounds[g], gbounds[g + 1]):
-                                c += (np.int64(acc[m]) | u[m] | v[m]) != 0
-                            act_acc[t, n, g] += c
+                arriving = precomputed or (cnt if delay == 0 else prev_cnt) > 0
+                prev_cnt = cnt
+                if quiet and not arriving and not bias_on:
+                    if delay == 1 and not precomputed and t + 1 < steps and cnt > 0:
+                        _scatter(kind, idx, cnt, acc, w, dest, gbase, ytab_ptr, ytab, xtab_ptr, xtab, dec_c, dec_y,
+                                 dec_x, og, cout)           # acc is all zero here: next step's input
+                    continue
+                quiet = False
                 on = np.int32(1 if bias_on else 0)
                 s_row = spikes_out[t, n]
-                for m in range(n_out):
-                    x = np.int32(np.int32(np.int64(acc[m]) << 6) + np.int32(u[m] * cu))
-                    x = np.int32(x - 2 * UV) if x > UV else (np.int32(x + 2 * UV) if x <= -UV else x)
-                    nv = max(np.int32(np.int32(v[m] * cv) + x + bias[m] * on), floor)
-                    s = nv > vth
-                    s_row[m] = s
-                    v[m] = 0 if s else nv
-                    u[m] = x
-                if counting:
-                    for g in range(groups):
-                        c = 0
-                        for m in range(gbounds[g], gbounds[g + 1]):
-                            c += s_row[m]
-                        spk_acc[t, n, g] += c
+                # one pass per group (core) updates its neurons and counts their work and spikes, so the
+                # counters cost no second sweep over the state
+                for g in range(n_bounds - 1):
+                    lo, hi = U(bounds[g]), U(bounds[g + U(1)])
+                    c_act = np.int64(0)
+                    c_spk = np.int64(0)
+                    for m in range(lo, hi):
+                        a, um, vm = np.int64(acc[m]), u[m], v[m]
+                        c_act += (a | um | vm) != 0
+                        x = np.int32(np.int32(a << 6) + np.int32(um * cu))
+                        x = np.int32(x - 2 * UV) if x > UV else (np.int32(x + 2 * UV) if x <= -UV else x)
+                        nv = max(np.int32(np.int32(vm * cv) + x + bias[m] * on), floor)
+                        sp = nv > vth
+                        s_row[m] = sp
+                        c_spk += sp
+                        v[m] = 0 if sp else nv
+                        u[m] = x
+                    if counting:
+                        act_acc[t, n, g] += np.int64(hi - lo) if bias_on else c_act
+                        spk_acc[t, n, g] += c_spk
                 if recording:
                     for m in range(n_out):
                         trace_u[t, n, m] = u[m]

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from hw_targets import geometry_kernels
 from hw_targets.errors import TargetError
 from hw_targets.geometry import conv_synapses
 from hw_targets.loihi.chip import DEFAULT_CHIP, LoihiChip
@@ -38,11 +39,23 @@ def connectivity(layer: QLayer) -> sp.csr_matrix:
         return sp.identity(layer.n_out, dtype=np.int32, format="csr")
     if layer.kind == "dense":
         return sp.csr_matrix((np.asarray(layer.weight).T != 0).astype(np.int32))
+    if geometry_kernels.available():
+        indptr, indices = geometry_kernels.conv_rows(tuple(layer.input_shape), layer.weight, tuple(layer.stride),
+                                                     tuple(layer.padding), tuple(layer.dilation), layer.groups,
+                                                     tuple(layer.output_shape[1:]))
+        conn = sp.csr_matrix((np.ones(indices.size, np.int32), indices, indptr), shape=(layer.n_in, layer.n_out))
+        conn.has_sorted_indices = True
+        return conn
     out, inp, kernel, _ = conv_synapses(tuple(layer.input_shape), tuple(layer.weight.shape), layer.stride,
                                         layer.padding, layer.dilation, layer.groups)
     nonzero = np.asarray(layer.weight).reshape(-1)[kernel] != 0
-    return sp.csr_matrix((np.ones(int(nonzero.sum()), np.int32), (inp[nonzero], out[nonzero])),
-                         shape=(layer.n_in, layer.n_out))
+    # conv_synapses lists synapses output by output, inputs ascending: already compressed columns,
+    # so no sort (building it from coordinates took most of a mapping's time)
+    indptr = np.zeros(layer.n_out + 1, np.int64)
+    np.cumsum(np.bincount(out[nonzero], minlength=layer.n_out), out=indptr[1:])
+    conn = sp.csc_matrix((np.ones(int(indptr[-1]), np.int32), inp[nonzero], indptr), shape=(layer.n_in, layer.n_out))
+    conn.has_sorted_indices = True
+    return conn.tocsr()
 
 
 def synapse_bits(counts: np.ndarray, bits_per_synapse: int, chip: LoihiChip = DEFAULT_CHIP) -> np.ndarray:
@@ -186,9 +199,11 @@ def place(net: QNetwork, group_sizes: list[int], chip: LoihiChip = DEFAULT_CHIP,
 def _largest_fitting(layer: QLayer, conn: sp.csr_matrix, order: np.ndarray, chip: LoihiChip) -> _Partition:
     """The partition with the most neurons per core (of GROUP_LADDER) whose cores fit fan-in and memory."""
     part = None
-    for size in GROUP_LADDER:
-        if size > chip.neurons_per_core:
-            continue
+    sizes = [size for size in GROUP_LADDER if size <= chip.neurons_per_core]
+    synapses = np.asarray(conn.sum(axis=0)).ravel()[order]      # per neuron, in core order
+    for size in sizes:
+        if size != sizes[-1] and _memory_lower_bound(synapses, size, chip) > chip.synapse_memory_bits:
+            continue              # cannot fit: skip the sparse product (the search's cost), same choice
         part = _partition(layer, conn, order, size, chip)
         if part.fits(chip):
             return part
@@ -197,6 +212,16 @@ def _largest_fitting(layer: QLayer, conn: sp.csr_matrix, order: np.ndarray, chip
                           f"a core takes at most {chip.fan_in_axons_per_core} (fan-in limit)")
     raise TargetError(f"layer {layer.name!r}: one neuron needs {int(part.memory_bits.max())} bits of synaptic "
                       f"memory, a core has {chip.synapse_memory_bits} bits")
+
+
+def _memory_lower_bound(synapses: np.ndarray, size: int, chip: LoihiChip) -> int:
+    """The most synaptic memory bits any core of `size` neurons needs, at least: each synapse takes a
+    weight and a neuron index (`_bits_vec` only adds group headers and word padding to that)."""
+    starts = np.arange(0, synapses.size, size)
+    per_core = np.add.reduceat(synapses.astype(np.int64), starts) if synapses.size else np.zeros(1, np.int64)
+    neurons = np.minimum(size, synapses.size - starts) if synapses.size else np.ones(1, np.int64)
+    idx_bits = np.maximum(6, np.ceil(np.log2(np.maximum(neurons, 2))).astype(np.int64))
+    return int((per_core * (chip.weight_bits + idx_bits)).max())
 
 
 def _fan_out(source: _Partition, target_counts: sp.csr_matrix) -> np.ndarray:

@@ -53,7 +53,8 @@ class LoihiTarget(Target):
         from hw_targets.loihi.cost import LoihiMeter
         from hw_targets.loihi.simulator import run_steps
 
-        return LoihiMeter(network.net, network.mapping, list(presets), run_steps(network.net, timesteps))
+        return LoihiMeter(network.net, network.mapping, list(presets), run_steps(network.net, timesteps),
+                          cache=network.meter_cache)
 
     def run(self, network: LoihiNetwork, spikes: np.ndarray, meter: LoihiMeter) -> np.ndarray:
         from hw_targets.loihi import fast

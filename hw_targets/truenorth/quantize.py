@@ -214,6 +214,12 @@ def _integer_neurons(name: str, node: nir.NIRNode, synapses: _Ternary, dt: float
     bias_int = bias_int if memoryless else np.clip(bias_int, -chip.max_weight, chip.max_weight)
     rounding = float(np.max(np.abs(bias_int - bias_exact) / np.maximum(scale, 1e-30))) if n_out else 0.0
     if memoryless:
+        # A memoryless neuron spikes iff alpha_eff * sum + bias >= v_th, i.e. iff K * sum reaches
+        # ceil(K (v_th - bias) / alpha_eff): one integer, so the chip decides exactly as the float
+        # neuron does (up to float ties), where rounding threshold and bias apart moved some decisions.
+        thr = np.ceil((v_th - synapses.bias) * scale - 1e-9).astype(np.int64)
+        bias_int = np.zeros(n_out, np.int64)
+        rounding = 0.0
         signs = synapses.signs.tocsr()
         positive = np.asarray((signs > 0).sum(axis=1)).ravel()
         negative = np.asarray((signs < 0).sum(axis=1)).ravel()

@@ -68,26 +68,30 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None) -> dict:
-    """{'input': (spikes [N, T, *input_shape], labels [N] or None)} from an .npz; ToolchainError naming
-    the file and what is wrong (not an .npz, damaged, wrong dtype, shape or values)."""
+def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None, limit: int = 0) -> dict:
+    """{'input': (spikes [N, T, *input_shape], labels [N] or None)} from an .npz, its first `limit`
+    samples when limit > 0 (memory-mapped: only those are read); ToolchainError naming the file and
+    what is wrong (not an .npz, damaged, wrong dtype, shape or values)."""
     import zipfile
 
     import numpy as np
 
+    from toolchain.npz_file import load_arrays
+
     if not path.is_file():
         raise ToolchainError(f"{path} does not exist")
     try:
-        loaded = np.load(path, allow_pickle=False)
-        if not isinstance(loaded, np.lib.npyio.NpzFile):
-            raise ToolchainError(f"{path}: not an .npz archive (a single .npy array); save the spikes with "
-                                 f"numpy.savez(path, input=..., labels=...)")
-        with loaded as data:
-            key = "input" if "input" in data.files else ("spikes" if "spikes" in data.files else None)
-            if key is None:
-                raise ToolchainError(f"{path}: no 'input' array (have {data.files})")
-            spikes = data[key]
-            labels = data["labels"] if "labels" in data.files else None
+        with open(path, "rb") as raw:
+            if raw.read(6) == b"\x93NUMPY":
+                raise ToolchainError(f"{path}: not an .npz archive (a single .npy array); save the spikes with "
+                                     f"numpy.savez(path, input=..., labels=...)")
+        data = load_arrays(path, keys=("input", "spikes", "labels"))
+        key = "input" if "input" in data else ("spikes" if "spikes" in data else None)
+        if key is None:
+            with zipfile.ZipFile(path) as archive:
+                names = [n[:-4] if n.endswith(".npy") else n for n in archive.namelist()]
+            raise ToolchainError(f"{path}: no 'input' array (have {names})")
+        spikes, labels = data[key], data.get("labels")
     except ToolchainError:
         raise
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, zipfile.LargeZipFile) as exc:
@@ -98,13 +102,33 @@ def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None) -> 
     if input_shape is not None and (spikes.ndim != len(input_shape) + 2 or tuple(spikes.shape[2:]) != tuple(input_shape)):
         raise ToolchainError(f"{path}: 'input' has shape {list(spikes.shape)}, spikes that do not fit the "
                              f"export, which takes [N, T, {', '.join(map(str, input_shape))}]")
-    if spikes.size and not np.isin(spikes, (0, 1)).all():
-        raise ToolchainError(f"{path}: 'input' holds values other than 0 and 1 (e.g. {spikes[~np.isin(spikes, (0, 1))][0]}); "
-                             f"it must be binary spikes")
     if labels is not None and (labels.dtype.kind not in "biu" or labels.shape != spikes.shape[:1]):
         raise ToolchainError(f"{path}: 'labels' must be {spikes.shape[0]} whole numbers, got dtype {labels.dtype} "
                              f"shape {list(labels.shape)}")
+    if limit and spikes.ndim:                  # the values of the samples that run are read, no others
+        spikes = spikes[:limit]
+        labels = labels[:limit] if labels is not None else None
+    where = _first_non_binary(spikes)
+    if where is not None:
+        raise ToolchainError(f"{path}: 'input' holds values other than 0 and 1 (e.g. {spikes[where]} at index "
+                             f"{list(where)}); it must be binary spikes")
     return {"input": (spikes, labels)}
+
+
+def _first_non_binary(x) -> tuple[int, ...] | None:
+    """Index of the first value of x other than 0 and 1, or None. Bool needs no look and integers
+    only their extremes (np.isin over a whole data set took seconds); the full scan runs only to
+    name the culprit, or for floats, which may hold fractions or NaN between 0 and 1."""
+    import numpy as np
+
+    if x.size == 0 or x.dtype == bool:
+        return None
+    if x.dtype.kind in "iu" and x.min() >= 0 and x.max() <= 1:
+        return None
+    odd = (x != 0) & (x != 1)
+    if not odd.any():
+        return None
+    return tuple(int(i) for i in np.unravel_index(int(np.argmax(odd)), x.shape))
 
 
 def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) -> dict:
@@ -128,7 +152,7 @@ def input_sets(args: argparse.Namespace, data_config: dict | None,
     if args.data:
         sets = _inputs_from_data(args.data, data_config, parse_splits(args.splits))
     else:
-        sets = _inputs_from_npz(Path(args.input), input_shape)
+        sets = _inputs_from_npz(Path(args.input), input_shape, args.limit or 0)
     if args.limit:
         sets = {k: (x[:args.limit], None if y is None else y[:args.limit]) for k, (x, y) in sets.items()}
     return sets
