@@ -7,7 +7,10 @@ deployable SNN of issue 5 (LIF neurons, du = 4095: the current-decay step is ski
 as a lava-dl netx file and every contestant runs that file on the same seeded input spikes:
 
 - ours through `snn-deploy simulate NET.net --input SPIKES.npz` as a user runs it (counters, energy and
-  latency on; a fresh process per run, timed inside it; peak RSS of that process), compiled kernels and,
+  latency on; a fresh process per run, timed inside it; peak RSS of that process): once including
+  start-up (imports, reading and mapping the .net file, loading the compiled kernels) and once in
+  steady state, as Lava's is taken: the marginal time per sample between runs on half and on all the
+  samples (best of two each, so start-up cancels); compiled kernels and,
   on fewer samples, the numpy reference (SNN_DEPLOY_ENGINE=numpy) and, with --before TREE, the same
   command on an older checkout (e.g. `git archive <commit> | tar -x -C TREE`);
 - ours bare (hw_targets.loihi.fast.simulate in this process, batches of 16, no counters);

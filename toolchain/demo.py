@@ -140,6 +140,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
             raise ToolchainError(f"{out} exists; pass --force to replace it")
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    started = time.perf_counter()
     run = DemoRun(out, config, argv if argv is not None else sys.argv)
     run.manifest.steps.append(Step(name="demo-config", config=config.__dict__, seed=config.seed, outputs=[],
                                    seconds_measured=0.0))
@@ -188,8 +189,12 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
 
     run.step("report", ["report", str(out), "--out", str(out / "report"), "--force"], [out / "report"])
     run.manifest.write(out)
-    total = sum(s.seconds_measured for s in run.manifest.steps)
+    # the steps' own times overlap where training runs in parallel, so the demo's time is its wall clock
+    steps = sum(s.seconds_measured for s in run.manifest.steps)
+    wall = time.perf_counter() - started
     report = out / "report" / "report.md"
-    print(f"\ndemo finished in {total:.0f} s (measured); report: {report}")
-    (out / "demo.json").write_text(json.dumps({"report": str(report), "seconds_measured": total}, indent=2))
+    print(f"\ndemo finished in {wall:.0f} s wall clock (measured; its steps took {steps:.0f} s, the training "
+          f"steps side by side); report: {report}")
+    (out / "demo.json").write_text(json.dumps({"report": str(report), "seconds_measured": wall,
+                                               "step_seconds_measured": steps}, indent=2))
     return report
