@@ -37,9 +37,12 @@ def simulate(source: Path, spikes_file: Path, samples: int, out: Path, tree: Pat
     current = "--limit" in (tree / "toolchain" / "commands" / "simulate.py").read_text()
     limit, record = ("--limit", "--json") if current else ("--samples", "--out")
     argv = ["simulate", str(source), "--input", str(spikes_file), limit, str(samples), record, str(out)]
+    if out.exists():                 # a record left by an earlier run: the command refuses to overwrite it
+        out.unlink()
     proc = subprocess.run([sys.executable, "-c", CLI_RUNNER, str(tree), *argv], capture_output=True, text=True,
                           env={**os.environ, **(env or {})}, cwd=tree)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("BENCH ")]
-    if proc.returncode or not lines:
+    result = json.loads(lines[-1][6:]) if lines else {}
+    if proc.returncode or not lines or result.get("rc"):
         raise RuntimeError(f"snn-deploy simulate failed ({tree}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    return json.loads(lines[-1][6:])
+    return result

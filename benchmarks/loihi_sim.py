@@ -143,7 +143,8 @@ def network_rows(label: str, net_file: Path, x: np.ndarray, spikes_file: Path, a
     net = network.net
     steps = args.timesteps + latency_steps(net)
     rows, info = [], {}
-    compiled = cli_run(net_file, spikes_file, len(x))
+    # best of two fresh processes, as every other row is a best of repeats
+    compiled = min((cli_run(net_file, spikes_file, len(x)) for _ in range(2)), key=lambda r: r["seconds"])
     rec = compiled["record"]
     synops = sum(layer["synaptic_operations"] for layer in rec["layers"])
     spikes = sum(layer["spikes_out"] for layer in rec["layers"])
@@ -153,8 +154,7 @@ def network_rows(label: str, net_file: Path, x: np.ndarray, spikes_file: Path, a
     # the samples (what start-up, loading, mapping and compiled-code loading cost cancels out)
     half = len(x) // 2
     short = min((cli_run(net_file, spikes_file, half) for _ in range(2)), key=lambda r: r["seconds"])
-    long_seconds = min(compiled["seconds"], cli_run(net_file, spikes_file, len(x))["seconds"])
-    steady = (len(x) - half) / max(long_seconds - short["seconds"], 1e-9)
+    steady = (len(x) - half) / max(compiled["seconds"] - short["seconds"], 1e-9)
     rows.append((f"ours, snn-deploy simulate, steady state ({half} -> {len(x)})", steady, None))
     ref_n = min(args.reference_samples, len(x))
     reference = cli_run(net_file, spikes_file, ref_n, engine="numpy")

@@ -45,6 +45,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='JSON of epochs per model where they differ from --epochs, e.g. \'{"snn-truenorth": 30}\'')
     p.add_argument("--downsample", type=int, default=4)
     p.add_argument("--timesteps", type=int, default=2)
+    p.add_argument("--binary-threshold", type=float, default=0.5,
+                   help="events per pooled pixel for a binary input spike (binary-encoded models)")
     p.add_argument("--channels", type=int, default=64)
     p.add_argument("--hidden", type=int, default=512)
     p.add_argument("--model-config", default="{}",
@@ -237,7 +239,8 @@ def run(argv=None) -> int:
     todo: list[SweepCell] = []
     missing: list[str] = []
     for name in args.models:
-        data_config = data_config_for(data, args.data, name, downsample=args.downsample, timesteps=args.timesteps)
+        data_config = data_config_for(data, args.data, name, downsample=args.downsample, timesteps=args.timesteps,
+                                      binary_threshold=args.binary_threshold)
         for seed in args.seeds:
             if (cell_dir(out, name, seed) / METRICS_NAME).is_file():
                 continue
