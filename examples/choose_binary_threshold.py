@@ -1,0 +1,130 @@
+"""Choose a spiking model's binary input threshold by cross-validation on the training split alone.
+
+Binary encoding spikes a pooled pixel when its mean events per pixel reach a threshold (default
+0.5). How much of the scene survives depends on the data's event density: on the paper's CARLA
+frames, 0.5 leaves 3 active pixels of 4,608 in a stop sample's second observation and 12 in a drive
+sample's. This script picks the threshold the way a user must without touching the test splits:
+stratified k-fold cross-validation of the model's whole recipe (the same training options as
+examples/run_table.py) on the training split, one run per (threshold, fold), folds in parallel
+processes. Rule: the highest mean validation accuracy; ties go to the higher mean validation AUC,
+then to the threshold nearest the default.
+
+    python examples/choose_binary_threshold.py --data carla-seed --thresholds 0.125 0.25 0.375 0.5 \
+        --folds 3 --workers 2 --out examples/results/carla_seed_binary_threshold/cross_validation.json \
+        -- --downsample 4 --model-epochs '{"snn-deployable":60}' --channels 64 --hidden 512 --threads 1
+
+Everything after `--` is passed to run_table's option parser (model sizes, epochs, learning rates).
+Validation accuracy is measured in torch on the held-out fold (after the chip-grid phase, so in
+chip units for snn-deployable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+DEFAULT_THRESHOLD = 0.5
+
+
+def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
+    """Validation indices of each fold: every class dealt round-robin after a seeded shuffle."""
+    rng = np.random.default_rng(seed)
+    parts: list[list[int]] = [[] for _ in range(folds)]
+    for label in np.unique(labels):
+        members = rng.permutation(np.flatnonzero(labels == label))
+        for k, index in enumerate(members):
+            parts[k % folds].append(int(index))
+    return [np.sort(np.array(p, np.int64)) for p in parts]
+
+
+def _fold_run(job: tuple) -> dict:
+    """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}."""
+    threshold, fold, table_argv, model, held_out = job
+    import run_table
+    from dvs_sim import open_data
+    from toolchain.preprocess import data_config_for, prepare_split
+    from toolchain.train import train_model
+
+    args = run_table.parse_args(table_argv)
+    data = open_data(args.data)
+    config = data_config_for(data, args.data, model, downsample=args.downsample, timesteps=args.timesteps,
+                             binary_threshold=threshold)
+    x, y = prepare_split(data, "train", config)
+    keep = np.setdiff1d(np.arange(len(y)), held_out)
+    prepared = {"train": (x[keep], y[keep]), "test_in": (x[held_out], y[held_out])}
+    with tempfile.TemporaryDirectory(prefix="threshold-cv-") as tmp:
+        train_model(model, data, config, run_table.model_config(model, args), run_table.epochs_for(model, args),
+                    args.seeds[0], tmp, progress=False, num_threads=args.threads, prepared=prepared,
+                    **run_table.train_options(model, args))
+        metrics = json.loads((Path(tmp) / "metrics.json").read_text())["metrics"]["test_in"]
+    return {"threshold": threshold, "fold": fold, "accuracy": metrics["accuracy"], "auc": metrics.get("auc")}
+
+
+def choose(results: list[dict]) -> tuple[float, dict]:
+    """(chosen threshold, per-threshold summary) under the module's rule."""
+    summary = {}
+    for threshold in sorted({r["threshold"] for r in results}):
+        rows = [r for r in results if r["threshold"] == threshold]
+        acc = [r["accuracy"] for r in rows]
+        auc = [r["auc"] for r in rows if r["auc"] is not None]
+        summary[threshold] = {"accuracy_mean": float(np.mean(acc)), "accuracy_std": float(np.std(acc)),
+                              "auc_mean": float(np.mean(auc)) if auc else float("nan"), "folds": len(rows)}
+    best = max(summary, key=lambda t: (round(summary[t]["accuracy_mean"], 9), round(summary[t]["auc_mean"], 9),
+                                       -abs(t - DEFAULT_THRESHOLD)))
+    return best, summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    own, table_argv = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="carla-seed")
+    ap.add_argument("--model", default="snn-deployable")
+    ap.add_argument("--thresholds", nargs="+", type=float, default=[0.125, 0.25, 0.375, 0.5])
+    ap.add_argument("--folds", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the folds and of every run")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default=None, help="write the results and the choice to this JSON file")
+    args = ap.parse_args(own)
+    import run_table
+    from dvs_sim import open_data
+    from toolchain.preprocess import data_config_for, prepare_split
+
+    table_argv = ["--data", args.data, "--out", "unused", "--seeds", str(args.seed), *table_argv]
+    table_args = run_table.parse_args(table_argv)
+    data = open_data(args.data)
+    config = data_config_for(data, args.data, args.model, downsample=table_args.downsample,
+                             timesteps=table_args.timesteps)
+    _, labels = prepare_split(data, "train", config)
+    folds = stratified_folds(np.asarray(labels), args.folds, args.seed)
+    jobs = [(t, k, table_argv, args.model, held_out) for t in args.thresholds for k, held_out in enumerate(folds)]
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        results = list(pool.map(_fold_run, jobs))
+    chosen, summary = choose(results)
+    print(f"{args.model} on {args.data}: {args.folds}-fold cross-validation on the train split "
+          f"({len(labels)} samples), measured")
+    print(f"{'threshold':>9s} {'val accuracy':>16s} {'val AUC':>8s}")
+    for threshold, s in summary.items():
+        mark = "  <- chosen" if threshold == chosen else ""
+        print(f"{threshold:9.3f} {s['accuracy_mean']:8.3f} ± {s['accuracy_std']:.3f} {s['auc_mean']:8.3f}{mark}")
+    if args.out:
+        from dvs_sim.atomic import write_json
+        write_json(Path(args.out), {"model": args.model, "data": args.data, "folds": args.folds, "seed": args.seed,
+                                    "run_table_options": table_argv, "runs": results,
+                                    "summary": {str(k): v for k, v in summary.items()}, "chosen": chosen})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

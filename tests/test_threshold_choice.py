@@ -1,0 +1,37 @@
+"""examples/choose_binary_threshold.py: folds that keep the classes' shares, and the choice rule."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "choose_binary_threshold.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("choose_binary_threshold", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_folds_partition_the_split_and_keep_class_shares():
+    m = _module()
+    labels = np.array([0] * 40 + [1] * 20)
+    folds = m.stratified_folds(labels, 3, seed=0)
+    assert np.array_equal(np.sort(np.concatenate(folds)), np.arange(60))
+    assert sorted(int(labels[f].sum()) for f in folds) == [6, 7, 7]          # 20 drive samples over 3 folds
+    assert all(abs(len(f) - 20) <= 1 for f in folds)
+    assert all(np.array_equal(a, b) for a, b in zip(folds, m.stratified_folds(labels, 3, seed=0)))
+
+
+def test_choice_takes_accuracy_then_auc_then_the_default():
+    m = _module()
+    runs = [{"threshold": t, "fold": k, "accuracy": acc, "auc": auc}
+            for t, acc, auc in ((0.25, 0.9, 0.95), (0.375, 0.9, 0.99), (0.5, 0.85, 1.0)) for k in range(3)]
+    assert m.choose(runs)[0] == 0.375                       # equal accuracy: the higher AUC
+    tied = [dict(r, auc=0.95) for r in runs if r["threshold"] != 0.5]
+    assert m.choose(tied)[0] == 0.375                       # all equal: nearest the default 0.5
+    assert m.choose(runs)[1][0.5]["accuracy_mean"] == 0.85
