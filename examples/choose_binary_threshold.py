@@ -1,4 +1,4 @@
-"""Choose a spiking model's binary input threshold by cross-validation on the training split alone.
+"""Choose a spiking model's binary input encoding by cross-validation on the training split alone.
 
 Binary encoding spikes a pooled pixel when its mean events per pixel reach a threshold (default
 0.5). How much of the scene survives depends on the data's event density: on the paper's CARLA
@@ -6,8 +6,9 @@ frames, 0.5 leaves 3 active pixels of 4,608 in a stop sample's second observatio
 sample's. This script picks the threshold the way a user must without touching the test splits:
 stratified k-fold cross-validation of the model's whole recipe (the same training options as
 examples/run_table.py) on the training split, one run per (threshold, fold), folds in parallel
-processes. Rule: the highest mean validation accuracy; ties go to the higher mean validation AUC,
-then to the threshold nearest the default.
+processes. A candidate is one threshold ("0.5": binary encoding) or increasing levels ("0.125,0.25,0.5":
+the thermometer encoding, one binary channel pair per level). Rule: the highest mean validation
+accuracy; ties go to the higher mean validation AUC, then to the default binary 0.5, then to fewer levels.
 
     python examples/choose_binary_threshold.py --data carla-seed --thresholds 0.125 0.25 0.375 0.5 \
         --folds 3 --workers 2 --out examples/results/carla_seed_binary_threshold/cross_validation.json \
@@ -34,7 +35,15 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-DEFAULT_THRESHOLD = 0.5
+DEFAULT_CANDIDATE = "0.5"
+
+
+def encoding_of(candidate: str) -> dict:
+    """data_config_for's encoding keywords of a candidate: one level is binary, several a thermometer."""
+    levels = tuple(float(part) for part in str(candidate).split(","))
+    if len(levels) == 1:
+        return {"encoding": "binary", "binary_threshold": levels[0]}
+    return {"encoding": "thermometer", "binary_thresholds": levels}
 
 
 def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarray]:
@@ -50,7 +59,7 @@ def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarr
 
 def _fold_run(job: tuple) -> dict:
     """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}."""
-    threshold, fold, table_argv, model, held_out = job
+    candidate, fold, table_argv, model, held_out = job
     import run_table
     from dvs_sim import open_data
     from toolchain.preprocess import data_config_for, prepare_split
@@ -59,7 +68,7 @@ def _fold_run(job: tuple) -> dict:
     args = run_table.parse_args(table_argv)
     data = open_data(args.data)
     config = data_config_for(data, args.data, model, downsample=args.downsample, timesteps=args.timesteps,
-                             binary_threshold=threshold)
+                             **encoding_of(candidate))
     x, y = prepare_split(data, "train", config)
     keep = np.setdiff1d(np.arange(len(y)), held_out)
     prepared = {"train": (x[keep], y[keep]), "test_in": (x[held_out], y[held_out])}
@@ -68,20 +77,20 @@ def _fold_run(job: tuple) -> dict:
                     args.seeds[0], tmp, progress=False, num_threads=args.threads, prepared=prepared,
                     **run_table.train_options(model, args))
         metrics = json.loads((Path(tmp) / "metrics.json").read_text())["metrics"]["test_in"]
-    return {"threshold": threshold, "fold": fold, "accuracy": metrics["accuracy"], "auc": metrics.get("auc")}
+    return {"threshold": candidate, "fold": fold, "accuracy": metrics["accuracy"], "auc": metrics.get("auc")}
 
 
 def choose(results: list[dict]) -> tuple[float, dict]:
     """(chosen threshold, per-threshold summary) under the module's rule."""
     summary = {}
-    for threshold in sorted({r["threshold"] for r in results}):
+    for threshold in sorted({r["threshold"] for r in results}, key=str):
         rows = [r for r in results if r["threshold"] == threshold]
         acc = [r["accuracy"] for r in rows]
         auc = [r["auc"] for r in rows if r["auc"] is not None]
         summary[threshold] = {"accuracy_mean": float(np.mean(acc)), "accuracy_std": float(np.std(acc)),
                               "auc_mean": float(np.mean(auc)) if auc else float("nan"), "folds": len(rows)}
     best = max(summary, key=lambda t: (round(summary[t]["accuracy_mean"], 9), round(summary[t]["auc_mean"], 9),
-                                       -abs(t - DEFAULT_THRESHOLD)))
+                                       str(t) == DEFAULT_CANDIDATE, -len(str(t).split(","))))
     return best, summary
 
 
@@ -91,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default="carla-seed")
     ap.add_argument("--model", default="snn-deployable")
-    ap.add_argument("--thresholds", nargs="+", type=float, default=[0.125, 0.25, 0.375, 0.5])
+    ap.add_argument("--thresholds", nargs="+", default=["0.125", "0.25", "0.375", "0.5"],
+                    help="candidates: a threshold (binary) or comma-separated levels (thermometer)")
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0, help="seed of the folds and of every run")
     ap.add_argument("--workers", type=int, default=2)
@@ -114,10 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     chosen, summary = choose(results)
     print(f"{args.model} on {args.data}: {args.folds}-fold cross-validation on the train split "
           f"({len(labels)} samples), measured")
-    print(f"{'threshold':>9s} {'val accuracy':>16s} {'val AUC':>8s}")
+    print(f"{'encoding':>22s} {'val accuracy':>16s} {'val AUC':>8s}")
     for threshold, s in summary.items():
         mark = "  <- chosen" if threshold == chosen else ""
-        print(f"{threshold:9.3f} {s['accuracy_mean']:8.3f} ± {s['accuracy_std']:.3f} {s['auc_mean']:8.3f}{mark}")
+        label = f"{encoding_of(threshold)['encoding']} {threshold}"
+        print(f"{label:>22s} {s['accuracy_mean']:8.3f} ± {s['accuracy_std']:.3f} {s['auc_mean']:8.3f}{mark}")
     if args.out:
         from dvs_sim.atomic import write_json
         write_json(Path(args.out), {"model": args.model, "data": args.data, "folds": args.folds, "seed": args.seed,

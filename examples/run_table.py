@@ -47,6 +47,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timesteps", type=int, default=2)
     p.add_argument("--binary-threshold", type=float, default=0.5,
                    help="events per pooled pixel for a binary input spike (binary-encoded models)")
+    p.add_argument("--spiking-encoding", choices=("binary", "thermometer"), default=None,
+                   help="the spiking models' input encoding (default binary)")
+    p.add_argument("--binary-thresholds", type=float, nargs="+", default=None,
+                   help="thermometer encoding levels, events per pooled pixel (default 0.125 0.25 0.5)")
     p.add_argument("--channels", type=int, default=64)
     p.add_argument("--hidden", type=int, default=512)
     p.add_argument("--model-config", default="{}",
@@ -99,6 +103,14 @@ def epochs_for(name: str, args: argparse.Namespace) -> int:
     if model_kind(name) == "spiking" and args.spiking_epochs:
         return args.spiking_epochs
     return args.epochs
+
+
+def encoding_options(name: str, args: argparse.Namespace) -> dict:
+    """data_config_for's encoding keywords for one model: the spiking models' encoding as asked."""
+    options = {"binary_threshold": args.binary_threshold}
+    if name.startswith("snn-") and args.spiking_encoding:
+        options.update(encoding=args.spiking_encoding, binary_thresholds=args.binary_thresholds)
+    return options
 
 
 def train_options(name: str, args: argparse.Namespace) -> dict:
@@ -240,7 +252,7 @@ def run(argv=None) -> int:
     missing: list[str] = []
     for name in args.models:
         data_config = data_config_for(data, args.data, name, downsample=args.downsample, timesteps=args.timesteps,
-                                      binary_threshold=args.binary_threshold)
+                                      **encoding_options(name, args))
         for seed in args.seeds:
             if (cell_dir(out, name, seed) / METRICS_NAME).is_file():
                 continue

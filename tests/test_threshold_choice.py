@@ -30,8 +30,17 @@ def test_folds_partition_the_split_and_keep_class_shares():
 def test_choice_takes_accuracy_then_auc_then_the_default():
     m = _module()
     runs = [{"threshold": t, "fold": k, "accuracy": acc, "auc": auc}
-            for t, acc, auc in ((0.25, 0.9, 0.95), (0.375, 0.9, 0.99), (0.5, 0.85, 1.0)) for k in range(3)]
-    assert m.choose(runs)[0] == 0.375                       # equal accuracy: the higher AUC
-    tied = [dict(r, auc=0.95) for r in runs if r["threshold"] != 0.5]
-    assert m.choose(tied)[0] == 0.375                       # all equal: nearest the default 0.5
-    assert m.choose(runs)[1][0.5]["accuracy_mean"] == 0.85
+            for t, acc, auc in (("0.25", 0.9, 0.95), ("0.375", 0.9, 0.99), ("0.5", 0.85, 1.0),
+                                ("0.125,0.5", 0.85, 1.0)) for k in range(3)]
+    assert m.choose(runs)[0] == "0.375"                     # equal accuracy: the higher AUC
+    tied = [dict(r, accuracy=0.9, auc=0.95) for r in runs]
+    assert m.choose(tied)[0] == "0.5"                       # all equal: the default binary threshold
+    fewer = [r for r in tied if r["threshold"] != "0.5"]
+    assert m.choose(fewer)[0] in ("0.25", "0.375")          # then one level before several
+    assert m.choose(runs)[1]["0.5"]["accuracy_mean"] == 0.85
+
+
+def test_candidates_name_their_encoding():
+    m = _module()
+    assert m.encoding_of("0.5") == {"encoding": "binary", "binary_threshold": 0.5}
+    assert m.encoding_of("0.125,0.25,0.5") == {"encoding": "thermometer", "binary_thresholds": (0.125, 0.25, 0.5)}

@@ -120,6 +120,20 @@ def test_binary_encoding_keeps_dense_blocks_and_drops_scattered_events():
         make_data_config("tiny", 32, 64, encoding="binary", binary_threshold=0)
 
 
+def test_thermometer_encoding_is_one_binary_pair_per_level(tiny_data):
+    pooled = np.array([[[0.1, 0.3], [0.6, 0.0]], [[0.2, 0.0], [0.0, 1.0]]], np.float32)[None]   # [1, 2 (ON, OFF), 2, 2]
+    spikes = preprocess.encode_dvs(pooled, "thermometer", thresholds=(0.125, 0.5))
+    assert spikes.shape == (1, 4, 2, 2)
+    assert np.array_equal(spikes[0, :2], pooled[0] >= 0.125) and np.array_equal(spikes[0, 2:], pooled[0] >= 0.5)
+    config = make_data_config("tiny", 32, 64, encoding="thermometer", binary_thresholds=(0.125, 0.5))
+    assert config["binary_thresholds"] == [0.125, 0.5]
+    x = preprocess.prepare_dvs(tiny_data, "test_in", tiny_dvs_config(tiny_data, "snn-deployable") | {
+        "encoding": "thermometer", "binary_thresholds": [0.125, 0.25, 0.5]})
+    assert x.shape[2] == 6 and set(np.unique(x)) <= {0.0, 1.0}
+    with pytest.raises(ToolchainError, match="increasing"):
+        make_data_config("tiny", 32, 64, encoding="thermometer", binary_thresholds=(0.5, 0.25))
+
+
 def test_data_config_defaults_and_errors(tiny_data):
     assert tiny_dvs_config(tiny_data, "snn-deployable")["encoding"] == "binary"
     assert tiny_dvs_config(tiny_data, "snn")["encoding"] == "counts"

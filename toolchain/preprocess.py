@@ -5,12 +5,13 @@ simulation sees exactly the tensor the network was trained on. Every choice is r
 a `data_config` dict that travels inside the checkpoint:
 
     {"source": "carla-seed" | path, "crop": "right-half" | "none", "downsample": k,
-     "bins_per_observation": b, "timesteps": 2 * b, "encoding": "counts" | "binary" | "rgb",
-     "binary_threshold": theta,
+     "bins_per_observation": b, "timesteps": 2 * b,
+     "encoding": "counts" | "binary" | "thermometer" | "rgb",
+     "binary_threshold": theta, "binary_thresholds": [theta_1, ..., theta_K] (thermometer only),
      "modality": "dvs" | "rgb", "height": h, "width": w}
 
 Layouts: DVS input float32 [N, T, 2, h, w] (channel 0 ON, 1 OFF; the first observation's bins
-first); RGB input float32 [N, 2, 3, h, w] in [0, 1]. The traffic lights of right-hand traffic
+first), or [N, T, 2K, h, w] for the thermometer encoding (ON and OFF at threshold 1, then at 2, ...); RGB input float32 [N, 2, 3, h, w] in [0, 1]. The traffic lights of right-hand traffic
 sit in the right half of the image (the paper's crop).
 """
 
@@ -21,13 +22,16 @@ import numpy as np
 from toolchain.errors import ToolchainError
 
 CROPS: tuple[str, ...] = ("right-half", "none")
-DVS_ENCODINGS: tuple[str, ...] = ("counts", "binary")
+DVS_ENCODINGS: tuple[str, ...] = ("counts", "binary", "thermometer")
+DEFAULT_THERMOMETER: tuple[float, ...] = (0.125, 0.25, 0.5)
 
 
 def make_data_config(source: str, sensor_height: int, sensor_width: int, modality: str = "dvs",
                      crop: str = "right-half", downsample: int = 2, bins_per_observation: int = 1,
-                     encoding: str = "counts", binary_threshold: float = 0.5) -> dict:
-    """A validated data_config; the input size follows from the sensor size, crop and downsample."""
+                     encoding: str = "counts", binary_threshold: float = 0.5,
+                     binary_thresholds: tuple[float, ...] | None = None) -> dict:
+    """A validated data_config; the input size follows from the sensor size, crop and downsample.
+    binary_thresholds: the thermometer encoding's thresholds (default DEFAULT_THERMOMETER)."""
     if modality not in ("dvs", "rgb"):
         raise ToolchainError(f"unknown modality {modality!r}; choose dvs or rgb")
     if crop not in CROPS:
@@ -42,16 +46,25 @@ def make_data_config(source: str, sensor_height: int, sensor_width: int, modalit
         raise ToolchainError(f"unknown DVS encoding {encoding!r}; choose one of {', '.join(DVS_ENCODINGS)}")
     if not binary_threshold > 0:
         raise ToolchainError(f"binary threshold must be > 0 events per pixel, got {binary_threshold}")
+    thermometer = None
+    if encoding == "thermometer":
+        thermometer = [float(t) for t in (binary_thresholds or DEFAULT_THERMOMETER)]
+        if not thermometer or min(thermometer) <= 0 or any(b <= a for a, b in zip(thermometer, thermometer[1:])):
+            raise ToolchainError(f"thermometer thresholds must be positive and increasing events per pixel, "
+                                 f"got {thermometer}")
     cropped_width = sensor_width // 2 if crop == "right-half" else sensor_width
     height, width = sensor_height // int(downsample), cropped_width // int(downsample)
     if height < 1 or width < 1:
         raise ToolchainError(f"downsample {downsample} leaves no pixels of a {sensor_height}x{cropped_width} image")
-    return {"source": str(source), "modality": modality, "crop": crop, "downsample": int(downsample),
-            "bins_per_observation": int(bins_per_observation),
-            "timesteps": 2 * int(bins_per_observation), "encoding": encoding,
-            "binary_threshold": float(binary_threshold),
-            "sensor_height": int(sensor_height), "sensor_width": int(sensor_width),
-            "height": int(height), "width": int(width)}
+    config = {"source": str(source), "modality": modality, "crop": crop, "downsample": int(downsample),
+              "bins_per_observation": int(bins_per_observation),
+              "timesteps": 2 * int(bins_per_observation), "encoding": encoding,
+              "binary_threshold": float(binary_threshold),
+              "sensor_height": int(sensor_height), "sensor_width": int(sensor_width),
+              "height": int(height), "width": int(width)}
+    if thermometer is not None:
+        config["binary_thresholds"] = thermometer
+    return config
 
 
 def crop_and_pool(images: np.ndarray, crop: str, factor: int) -> np.ndarray:
@@ -69,9 +82,13 @@ def crop_and_pool(images: np.ndarray, crop: str, factor: int) -> np.ndarray:
     return blocks.mean(axis=(-3, -1), dtype=np.float32)
 
 
-def encode_dvs(pooled: np.ndarray, encoding: str, binary_threshold: float = 0.5) -> np.ndarray:
+def encode_dvs(pooled: np.ndarray, encoding: str, binary_threshold: float = 0.5,
+               thresholds: tuple[float, ...] | None = None) -> np.ndarray:
     """"counts": mean event count per pixel of each pooled block; "binary": a spike (1) where that
-    mean reaches `binary_threshold`, input a chip can take as spikes.
+    mean reaches `binary_threshold`, input a chip can take as spikes; "thermometer": one binary
+    channel pair (ON, OFF) per threshold of `thresholds`, [..., 2, h, w] -> [..., 2K, h, w], so that
+    spikes still carry how many events a block saw (a chip takes it as K times the input channels,
+    with no extra time steps, so memoryless networks stay exact on both chips).
 
     Why a threshold and not "any event": after 4x pooling of CARLA frames, "any event" marks every
     block that one scattered noise event touched, and a lamp switching on (a solid blob, mean 1.0)
@@ -79,6 +96,9 @@ def encode_dvs(pooled: np.ndarray, encoding: str, binary_threshold: float = 0.5)
     """
     if encoding == "binary":
         return (pooled >= binary_threshold).astype(np.float32)
+    if encoding == "thermometer":
+        levels = thresholds or DEFAULT_THERMOMETER
+        return np.concatenate([(pooled >= t).astype(np.float32) for t in levels], axis=-3)
     return pooled.astype(np.float32, copy=False)
 
 
@@ -121,9 +141,10 @@ def prepare_dvs(data, split: str, data_config: dict) -> np.ndarray:
     _check_sensor(data, data_config)
     bins, crop, factor = data_config["bins_per_observation"], data_config["crop"], data_config["downsample"]
     threshold = data_config.get("binary_threshold", 0.5)
+    levels = data_config.get("binary_thresholds")
     if not data.has_timestamps:
         frames = data.event_frames(split, bins)                                # [N, T, 2, H, W]
-        return encode_dvs(crop_and_pool(frames, crop, factor), data_config["encoding"], threshold)
+        return encode_dvs(crop_and_pool(frames, crop, factor), data_config["encoding"], threshold, levels)
     n = data.num_samples(split, "dvs")
     out = np.zeros((n, 2 * bins, 2, data_config["height"], data_config["width"]), np.float32)
     for i in range(n):
@@ -131,7 +152,7 @@ def prepare_dvs(data, split: str, data_config: dict) -> np.ndarray:
         for k, events in enumerate(data.events(split, i)):
             out[i, k * bins:(k + 1) * bins] = pooled_event_frames(
                 events, int(windows[k, 0]), int(windows[k, 1]), bins, data.height, data.width, crop, factor)
-    return encode_dvs(out, data_config["encoding"], threshold)
+    return encode_dvs(out, data_config["encoding"], threshold, levels)
 
 
 def prepare_rgb(data, split: str, data_config: dict) -> np.ndarray:
@@ -152,7 +173,8 @@ def prepare_split(data, split: str, data_config: dict) -> tuple[np.ndarray, np.n
 
 
 def data_config_for(data, source: str, model_name: str, downsample: int = 2, timesteps: int = 2,
-                    encoding: str | None = None, crop: str = "right-half", binary_threshold: float = 0.5) -> dict:
+                    encoding: str | None = None, crop: str = "right-half", binary_threshold: float = 0.5,
+                    binary_thresholds: tuple[float, ...] | None = None) -> dict:
     """The data_config a model trains on: RGB for cnn-rgb, DVS otherwise.
 
     timesteps T = 2 * bins per observation (so it must be even); encoding defaults to "binary"
@@ -167,4 +189,4 @@ def data_config_for(data, source: str, model_name: str, downsample: int = 2, tim
         raise ToolchainError(f"cnn-rgb takes the two RGB frames only; timesteps must be 2, got {timesteps}")
     return make_data_config(source, data.height, data.width, modality=modality, crop=crop,
                             downsample=downsample, bins_per_observation=timesteps // 2, encoding=encoding,
-                            binary_threshold=binary_threshold)
+                            binary_threshold=binary_threshold, binary_thresholds=binary_thresholds)

@@ -318,7 +318,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
                    curve_splits=curve_splits(prepared),
                    batch_size=batch_size, eval_batch_size=eval_batch_size, order_rng=order_rng,
                    augment_rng=augment_rng if augment else None, augment_min_scale=augment_min_scale,
-                   binary_input=data_config.get("encoding") == "binary",
+                   binary_input=data_config.get("encoding") in ("binary", "thermometer"),
                    calibrating=kind == "spiking" and decision == "calibrated")
     grid_epochs = grid_epochs if (kind == "spiking" and chip_grid != "none") else 0
     from tqdm import tqdm

@@ -28,10 +28,13 @@ def register(subparsers) -> None:
                         "2e-2 for snn-truenorth, 1e-3 for the CNNs)")
     p.add_argument("--downsample", type=int, default=2,
                    help="average-pooling factor after cropping the right half (2: 512x288 -> 144x128)")
-    p.add_argument("--encoding", choices=("counts", "binary"), default=None,
-                   help="DVS input: event counts, or binary spikes (default: binary for snn-* variants, else counts)")
+    p.add_argument("--encoding", choices=("counts", "binary", "thermometer"), default=None,
+                   help="DVS input: event counts, binary spikes, or thermometer spikes (one binary channel pair "
+                        "per --binary-thresholds level) (default: binary for snn-* variants, else counts)")
     p.add_argument("--binary-threshold", type=float, default=0.5,
                    help="binary encoding: spike where the pooled block's mean events per pixel reach this")
+    p.add_argument("--binary-thresholds", default=None, metavar="T1,T2,...",
+                   help="thermometer encoding: increasing levels of mean events per pixel (default 0.125,0.25,0.5)")
     p.add_argument("--channels", type=int, default=64, help="conv channels per block")
     p.add_argument("--hidden", type=int, default=512, help="width of the first linear layer")
     p.add_argument("--dropout", type=float, default=None,
@@ -122,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     data = open_data(args.data)
     data_config = data_config_for(data, args.data, args.model, downsample=args.downsample,
                                   timesteps=args.timesteps, encoding=args.encoding,
-                                  binary_threshold=args.binary_threshold)
+                                  binary_threshold=args.binary_threshold,
+                                  binary_thresholds=parse_levels(args.binary_thresholds))
     path = train_model(args.model, data, data_config, model_config, args.epochs, args.seed, args.out,
                        batch_size=args.batch_size, lr=lr, augment=not args.no_augment,
                        num_threads=args.threads, calibrate=not args.no_calibrate,
@@ -134,3 +138,16 @@ def run(args: argparse.Namespace) -> int:
     out = path.parent
     print(f"wrote {path}, {out / METRICS_NAME}, {out / CURVES_NAME}")
     return 0
+
+
+def parse_levels(text: str | None) -> tuple[float, ...] | None:
+    """'0.125,0.25,0.5' -> (0.125, 0.25, 0.5); ToolchainError naming the flag otherwise."""
+    from toolchain.errors import ToolchainError
+
+    if text is None:
+        return None
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ToolchainError(f"--binary-thresholds {text!r}: give numbers separated by commas, e.g. "
+                             f"0.125,0.25,0.5") from None
