@@ -108,7 +108,7 @@ def epochs_for(name: str, args: argparse.Namespace) -> int:
 def encoding_options(name: str, args: argparse.Namespace) -> dict:
     """data_config_for's encoding keywords for one model: the spiking models' encoding as asked."""
     options = {"binary_threshold": args.binary_threshold}
-    if name.startswith("snn-") and args.spiking_encoding:
+    if name.startswith("snn-"):
         options.update(encoding=args.spiking_encoding, binary_thresholds=args.binary_thresholds)
     return options
 

@@ -146,11 +146,26 @@ def _checked_spikes(inputs: np.ndarray, deployment: Deployment, name: str) -> np
     x = x.reshape(x.shape[0], x.shape[1], *shape)
     if x.dtype == bool:
         return x
-    # unsigned 0/1 data is binary iff its maximum is 1, one pass; then a byte array is its own bool view
-    if x.size and not (x.max() <= 1 if x.dtype.kind == "u" else np.all((x == 0) | (x == 1))):
-        raise TargetError(f"inputs {name!r} must be binary spikes (0/1): {deployment.target} takes spike input "
-                          f"(use a binary input encoding)")
+    where = first_non_binary(x)
+    if where is not None:
+        raise TargetError(f"inputs {name!r} must be binary spikes (0/1), but hold {x[where]} at index {list(where)}: "
+                          f"{deployment.target} takes spike input (use a binary input encoding)")
+    # a byte array of 0/1 is its own bool view
     return x.view(bool) if x.dtype.itemsize == 1 and x.dtype.kind == "u" else x != 0
+
+
+def first_non_binary(x: np.ndarray) -> tuple[int, ...] | None:
+    """Index of the first value of x other than 0 and 1, or None. Bool needs no look and integers
+    only their extremes (np.isin over a whole data set took seconds); the full scan runs only to
+    name the culprit, or for floats, which may hold fractions or NaN between 0 and 1."""
+    if x.size == 0 or x.dtype == bool:
+        return None
+    if x.dtype.kind in "iu" and x.min() >= 0 and x.max() <= 1:
+        return None
+    odd = (x != 0) & (x != 1)
+    if not odd.any():
+        return None
+    return tuple(int(i) for i in np.unravel_index(int(np.argmax(odd)), x.shape))
 
 
 def _checked_labels(labels: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

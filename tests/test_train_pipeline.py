@@ -132,6 +132,8 @@ def test_thermometer_encoding_is_one_binary_pair_per_level(tiny_data):
     assert x.shape[2] == 6 and set(np.unique(x)) <= {0.0, 1.0}
     with pytest.raises(ToolchainError, match="increasing"):
         make_data_config("tiny", 32, 64, encoding="thermometer", binary_thresholds=(0.5, 0.25))
+    with pytest.raises(ToolchainError, match="thermometer encoding only"):
+        make_data_config("tiny", 32, 64, encoding="binary", binary_thresholds=(0.25, 0.5))
 
 
 def test_data_config_defaults_and_errors(tiny_data):

@@ -11,8 +11,9 @@ a `data_config` dict that travels inside the checkpoint:
      "modality": "dvs" | "rgb", "height": h, "width": w}
 
 Layouts: DVS input float32 [N, T, 2, h, w] (channel 0 ON, 1 OFF; the first observation's bins
-first), or [N, T, 2K, h, w] for the thermometer encoding (ON and OFF at threshold 1, then at 2, ...); RGB input float32 [N, 2, 3, h, w] in [0, 1]. The traffic lights of right-hand traffic
-sit in the right half of the image (the paper's crop).
+first), or [N, T, 2K, h, w] for the thermometer encoding (ON and OFF at level 1, then at level 2,
+...); RGB input float32 [N, 2, 3, h, w] in [0, 1]. The traffic lights of right-hand traffic sit in
+the right half of the image (the paper's crop).
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ def make_data_config(source: str, sensor_height: int, sensor_width: int, modalit
     if not binary_threshold > 0:
         raise ToolchainError(f"binary threshold must be > 0 events per pixel, got {binary_threshold}")
     thermometer = None
+    if binary_thresholds is not None and encoding != "thermometer":
+        raise ToolchainError(f"thermometer levels {list(binary_thresholds)} given for the {encoding!r} encoding; "
+                             f"they apply to the thermometer encoding only")
     if encoding == "thermometer":
         thermometer = [float(t) for t in (binary_thresholds or DEFAULT_THERMOMETER)]
         if not thermometer or min(thermometer) <= 0 or any(b <= a for a, b in zip(thermometer, thermometer[1:])):

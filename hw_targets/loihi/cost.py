@@ -129,9 +129,8 @@ class LoihiMeter(Meter):
         onehot = sp.csr_matrix((np.ones(rows.size, np.int64), (rows, which[rows])), shape=(matrix.shape[0], len(table)))
         return table, onehot
 
-    def tally(self, k: int) -> Tally:
-        """What layer k's run must sum for this meter: per input spike its synapses per core and its
-        route class (`_route_classes`), per neuron its core."""
+    def _tally_and_table(self, k: int) -> tuple[Tally, np.ndarray]:
+        """Layer k's tally and the route table that turns its class counts back into route columns."""
         key = ("tally", k, self._presets_key)
         if key not in self._cache:
             _, _, counts = self._layer_matrices(k)
@@ -139,7 +138,12 @@ class LoihiMeter(Meter):
             lm = self.mapping.layers[k]
             inputs = sp.hstack([counts.astype(np.int64), onehot], format="csr")
             self._cache[key] = (Tally.build(inputs, lm.core_of - lm.first_core), table)
-        return self._cache[key][0]
+        return self._cache[key]
+
+    def tally(self, k: int) -> Tally:
+        """What layer k's run must sum for this meter: per input spike its synapses per core and its
+        route class (`_route_classes`), per neuron its core."""
+        return self._tally_and_table(k)[0]
 
     def tallies(self) -> list[Tally]:
         return [self.tally(k) for k in range(len(self.net.layers))]
@@ -152,8 +156,7 @@ class LoihiMeter(Meter):
         """Count layer k of a batch from the per-step sums of its tally (either simulator)."""
         layer, lm = self.net.layers[k], self.mapping.layers[k]
         _, route_classes, _ = self._layer_matrices(k)
-        self.tally(k)
-        table = self._cache[("tally", k, self._presets_key)][1]
+        table = self._tally_and_table(k)[1]
         syn_core = totals.inputs[:, :, :lm.cores].astype(np.float64)
         routed = (totals.inputs[:, :, lm.cores:] @ table).astype(np.float64)
         active_core = totals.active.astype(np.float64)

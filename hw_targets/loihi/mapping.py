@@ -159,12 +159,17 @@ def _partition(layer: QLayer, conn: sp.csr_matrix, order: np.ndarray, size: int,
     counts = (conn @ onehot).tocsc()
     fan_in = np.diff(counts.indptr)
     neurons = np.diff(bounds)
-    idx_bits = np.maximum(6, np.ceil(np.log2(np.maximum(neurons, 2))).astype(np.int64))
+    idx_bits = _index_bits(neurons)
     col = np.repeat(np.arange(counts.shape[1]), np.diff(counts.indptr))
     per_syn = chip.weight_bits + idx_bits[col]
     bits = np.zeros(counts.shape[1], np.int64)
     np.add.at(bits, col, _bits_vec(counts.data, per_syn, chip))
     return _Partition(size, bounds, core_local, counts.tocsr(), fan_in, bits, neurons)
+
+
+def _index_bits(neurons: np.ndarray) -> np.ndarray:
+    """Bits of a synapse's target-neuron index in a core of `neurons` neurons (at least 6)."""
+    return np.maximum(6, np.ceil(np.log2(np.maximum(neurons, 2))).astype(np.int64))
 
 
 def _bits_vec(counts: np.ndarray, per_syn: np.ndarray, chip: LoihiChip) -> np.ndarray:
@@ -220,8 +225,7 @@ def _memory_lower_bound(synapses: np.ndarray, size: int, chip: LoihiChip) -> int
     starts = np.arange(0, synapses.size, size)
     per_core = np.add.reduceat(synapses.astype(np.int64), starts) if synapses.size else np.zeros(1, np.int64)
     neurons = np.minimum(size, synapses.size - starts) if synapses.size else np.ones(1, np.int64)
-    idx_bits = np.maximum(6, np.ceil(np.log2(np.maximum(neurons, 2))).astype(np.int64))
-    return int((per_core * (chip.weight_bits + idx_bits)).max())
+    return int((per_core * (chip.weight_bits + _index_bits(neurons))).max())
 
 
 def _fan_out(source: _Partition, target_counts: sp.csr_matrix) -> np.ndarray:

@@ -76,6 +76,7 @@ def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None, lim
 
     import numpy as np
 
+    from hw_targets.simulate import first_non_binary
     from toolchain.npz_file import load_arrays
 
     if not path.is_file():
@@ -108,27 +109,11 @@ def _inputs_from_npz(path: Path, input_shape: tuple[int, ...] | None = None, lim
     if limit and spikes.ndim:                  # the values of the samples that run are read, no others
         spikes = spikes[:limit]
         labels = labels[:limit] if labels is not None else None
-    where = _first_non_binary(spikes)
+    where = first_non_binary(spikes)
     if where is not None:
         raise ToolchainError(f"{path}: 'input' holds values other than 0 and 1 (e.g. {spikes[where]} at index "
                              f"{list(where)}); it must be binary spikes")
     return {"input": (spikes, labels)}
-
-
-def _first_non_binary(x) -> tuple[int, ...] | None:
-    """Index of the first value of x other than 0 and 1, or None. Bool needs no look and integers
-    only their extremes (np.isin over a whole data set took seconds); the full scan runs only to
-    name the culprit, or for floats, which may hold fractions or NaN between 0 and 1."""
-    import numpy as np
-
-    if x.size == 0 or x.dtype == bool:
-        return None
-    if x.dtype.kind in "iu" and x.min() >= 0 and x.max() <= 1:
-        return None
-    odd = (x != 0) & (x != 1)
-    if not odd.any():
-        return None
-    return tuple(int(i) for i in np.unravel_index(int(np.argmax(odd)), x.shape))
 
 
 def _inputs_from_data(spec: str, data_config: dict | None, splits: list[str]) -> dict:
