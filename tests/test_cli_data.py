@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from dvs_sim.carla_seed import default_root
 from toolchain.cli import main
 
 
@@ -36,7 +37,8 @@ def test_generate_show_stats_round_trip(tmp_path, capsys):
     (["data", "generate", "--h5", "OUT", "--samples", "0"], "samples must be >= 1"),
     (["data", "generate", "--h5", "OUT", "--samples", "3", "--weathers", "Mars"], "unknown weather"),
     (["data", "stats", "MISSING.h5"], "not found"),
-    (["data", "show", "carla-seed", "--index", "999", "--png", "OUT.png"], "out of range"),
+    pytest.param(["data", "show", "carla-seed", "--index", "999", "--png", "OUT.png"], "out of range",
+                 marks=pytest.mark.skipif(not default_root().is_dir(), reason="shared/carla_seed not present")),
 ])
 def test_bad_input_gives_one_line_error_and_nonzero_exit(tmp_path, args, message):
     (tmp_path / "plain").write_text("not a folder")

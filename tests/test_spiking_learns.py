@@ -9,6 +9,7 @@ tests/test_state_reset.py; the full-size results are in examples/results/.
 import pytest
 
 from dvs_sim import open_data
+from dvs_sim.carla_seed import default_root
 from dvs_sim.generate import GeneratorConfig, generate_dataset
 from toolchain.models import training_defaults
 from toolchain.preprocess import data_config_for
@@ -48,6 +49,7 @@ def test_deployable_spiking_models_fit_a_small_generated_set(generated_set, tmp_
     assert train["accuracy"] >= majority + 0.1, train
 
 
+@pytest.mark.skipif(not default_root().is_dir(), reason="shared/carla_seed not present")
 @pytest.mark.parametrize("model_name, config", MODELS)
 def test_deployable_spiking_models_learn_the_carla_seed(tmp_path, model_name, config):
     metrics = train_metrics(model_name, config, "carla-seed", 20, tmp_path)
