@@ -8,7 +8,6 @@ is exported to and simulated under each of its presets.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -17,6 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from dvs_sim.atomic import write_json
 from hw_targets.target import Target
 from toolchain.errors import ToolchainError
 from toolchain.run_manifest import RunManifest, Step
@@ -195,6 +195,5 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     report = out / "report" / "report.md"
     print(f"\ndemo finished in {wall:.0f} s wall clock (measured; its steps took {steps:.0f} s, the training "
           f"steps side by side); report: {report}")
-    (out / "demo.json").write_text(json.dumps({"report": str(report), "seconds_measured": wall,
-                                               "step_seconds_measured": steps}, indent=2))
+    write_json(out / "demo.json", {"report": str(report), "seconds_measured": wall, "step_seconds_measured": steps})
     return report
