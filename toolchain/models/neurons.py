@@ -21,6 +21,11 @@ from __future__ import annotations
 import torch
 from spikingjelly.activation_based import neuron
 
+try:    # the reference LIF kernel's own spike function, so the fast path below is bit-identical to it
+    from spikingjelly._ops.surrogate import _surrogate_spec, _surrogate_spike
+except ImportError:     # another SpikingJelly release: every step takes the library's own path
+    _surrogate_spec = _surrogate_spike = None
+
 
 class StateResetMixin:
     """Clears the neuron state (v) before every `reset_interval`-th step of a multi-step call."""
@@ -36,7 +41,9 @@ class StateResetMixin:
             return super().multi_step_forward(x_seq, *args, **kwargs)
         if k == 1 and not args:
             self.reset()
-            rows = self.single_step_forward(x_seq.flatten(0, 1), **kwargs)
+            rows = self._memoryless_step(x_seq.flatten(0, 1)) if not kwargs else None
+            if rows is None:
+                rows = self.single_step_forward(x_seq.flatten(0, 1), **kwargs)
             self.reset()
             return rows.view(x_seq.shape[:2] + rows.shape[1:])
         chunks = []
@@ -45,6 +52,34 @@ class StateResetMixin:
             chunks.append(super().multi_step_forward(x_seq[start:start + k],
                                                      *(a[start:start + k] for a in args), **kwargs))
         return torch.cat(chunks)
+
+    def _memoryless_step(self, x: torch.Tensor) -> torch.Tensor | None:
+        """Spikes of one step from v = 0 without the state update, or None where that is not exact.
+
+        Why: with a reset every step the new membrane potential is thrown away, yet SpikingJelly's
+        reference kernel (the CPU path) still charges from a zero tensor and computes the reset,
+        seven elementwise passes where one is needed: it was 45 % of a demo training run. From
+        v = 0 the charge is exactly x (decay_input False, or an IF neuron) or x / tau, and the spike
+        goes through the kernel's own spike function, so spikes and gradients equal the library's
+        bit for bit (tests/test_neurons_memoryless.py).
+        """
+        if _surrogate_spike is None or self.store_v_seq:
+            return None
+        spec = _surrogate_spec(self.surrogate_function)
+        if spec is None or x.dtype not in (torch.float32, torch.float16, torch.bfloat16):
+            return None
+        reset = 0.0 if self.v_reset is None else float(self.v_reset)
+        if reset != 0.0:
+            return None
+        charge = self._charge_from_rest(x)
+        if charge is None:
+            return None
+        surrogate_id, alpha = spec
+        return _surrogate_spike(charge - self.v_threshold, alpha, surrogate_id)
+
+    def _charge_from_rest(self, x: torch.Tensor) -> torch.Tensor | None:
+        """The membrane potential after charging from v = 0 with input x; None: no closed form here."""
+        return None
 
     def extra_repr(self) -> str:
         return super().extra_repr() + f", reset_interval={self.reset_interval}"
@@ -56,6 +91,10 @@ class ResetLIFNode(StateResetMixin, neuron.LIFNode):
     def __init__(self, *args, reset_interval: int = 0, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.reset_interval = int(reset_interval)
+
+    def _charge_from_rest(self, x: torch.Tensor) -> torch.Tensor | None:
+        # SpikingJelly's charge from v = 0: v + (x - v) / tau = x / tau, or v - v / tau + x = x
+        return x / self.tau if self.decay_input else x
 
 
 class ResetParametricLIFNode(StateResetMixin, neuron.ParametricLIFNode):
@@ -72,6 +111,9 @@ class ResetIFNode(StateResetMixin, neuron.IFNode):
     def __init__(self, *args, reset_interval: int = 0, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.reset_interval = int(reset_interval)
+
+    def _charge_from_rest(self, x: torch.Tensor) -> torch.Tensor | None:
+        return x        # IF: v + x from v = 0
 
 
 def reset_interval_of(net: torch.nn.Module) -> int:
