@@ -84,33 +84,69 @@ class DemoRun:
                                         seconds_measured=round(seconds, 3)))
         self.manifest.write(self.out)
 
-    def steps_in_parallel(self, steps: list[tuple[str, list[str], list[Path]]], workers: int,
-                          seed: int | None = None) -> None:
-        """Run independent subcommands `workers` at a time, each in its own process (torch's seed and
-        thread count are per process), its output in logs/<name>.log; record each one."""
-        from concurrent.futures import ThreadPoolExecutor
+    def steps_in_parallel(self, steps: list["ParallelStep"], workers: int, seed: int | None = None) -> None:
+        """Run subcommands `workers` at a time, each in its own process (torch's seed and thread count
+        are per process) with its output in logs/<name>.log, a step starting once the steps it comes
+        after have finished; a free worker takes the first ready step in list order. Each finished
+        step is recorded, in list order."""
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
-        def one(step: tuple[str, list[str], list[Path]]) -> tuple[str, list[str], list[Path], float]:
-            name, argv, outputs = step
-            log = self.out / "logs" / f"{name}.log"
-            log.parent.mkdir(parents=True, exist_ok=True)
-            print(f"\n== {name}: snn-deploy {' '.join(argv)}  (log: {log.relative_to(self.out)})", flush=True)
-            started = time.perf_counter()
-            with open(log, "w") as handle:
-                code = subprocess.run([sys.executable, "-m", "toolchain", *argv], stdout=handle,
-                                      stderr=subprocess.STDOUT).returncode
-            seconds = time.perf_counter() - started
-            if code != 0:
-                tail = log.read_text().strip().splitlines()[-5:]
-                raise ToolchainError(f"demo step {name!r} failed (exit {code}): snn-deploy {' '.join(argv)}\n"
-                                     + "\n".join(tail))
-            print(f"   {name} done in {seconds:.0f} s", flush=True)
-            return name, argv, outputs, seconds
-
+        names = {step.name for step in steps}
+        for step in steps:
+            unknown = [name for name in step.after if name not in names]
+            if unknown:
+                raise ToolchainError(f"demo step {step.name!r} waits for unknown steps {unknown}")
+        seconds: dict[str, float] = {}
+        failures: list[str] = []
+        waiting = list(steps)
+        running: dict = {}
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            finished = list(pool.map(one, steps))
-        for name, argv, outputs, seconds in finished:
-            self.record(name, {"argv": argv, "parallel_workers": workers}, outputs, seconds, seed)
+            while waiting or running:
+                ready = [step for step in waiting if all(name in seconds for name in step.after)]
+                while ready and len(running) < workers and not failures:
+                    step = ready.pop(0)
+                    waiting.remove(step)
+                    running[pool.submit(self._run_logged, step)] = step
+                if not running:
+                    break           # a failure, or steps waiting on one that failed
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    step = running.pop(future)
+                    try:
+                        seconds[step.name] = future.result()
+                    except ToolchainError as exc:
+                        failures.append(str(exc))
+        if failures:
+            raise ToolchainError("\n".join(failures))
+        for step in steps:
+            self.record(step.name, {"argv": step.argv, "parallel_workers": workers}, step.outputs,
+                        seconds[step.name], seed)
+
+    def _run_logged(self, step: "ParallelStep") -> float:
+        """One step as `python -m toolchain ARGV` with its output in logs/<name>.log: its seconds."""
+        log = self.out / "logs" / f"{step.name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        print(f"\n== {step.name}: snn-deploy {' '.join(step.argv)}  (log: {log.relative_to(self.out)})", flush=True)
+        started = time.perf_counter()
+        with open(log, "w") as handle:
+            code = subprocess.run([sys.executable, "-m", "toolchain", *step.argv], stdout=handle,
+                                  stderr=subprocess.STDOUT).returncode
+        seconds = time.perf_counter() - started
+        if code != 0:
+            tail = log.read_text().strip().splitlines()[-5:]
+            raise ToolchainError(f"demo step {step.name!r} failed (exit {code}): snn-deploy {' '.join(step.argv)}\n"
+                                 + "\n".join(tail))
+        print(f"   {step.name} done in {seconds:.0f} s", flush=True)
+        return seconds
+
+
+@dataclass(frozen=True)
+class ParallelStep:
+    """A demo step run in its own process once the steps named in `after` have finished."""
+    name: str
+    argv: list[str]
+    outputs: list[Path]
+    after: tuple[str, ...] = ()
 
 
 def training_workers(models: int) -> tuple[int, int]:
@@ -159,25 +195,30 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     models = list(dict.fromkeys([*MODELS, *(model for _, model in exported)]))
     workers, threads = training_workers(len(models))
     models.sort(key=lambda m: TRAINING_ORDER.index(m) if m in TRAINING_ORDER else -1)
-    run.steps_in_parallel([(f"train-{model}", ["train", "--model", model, "--data", data,
-                                               "--out", str(out / "train" / model), "--seed", str(c.seed),
-                                               "--hidden", str(c.hidden), "--downsample", str(c.downsample),
-                                               "--threads", str(threads), *_train_options(model, c)],
-                            [out / "train" / model / "checkpoint.pt", out / "train" / model / "metrics.json"])
-                           for model in models], workers=workers, seed=c.seed)
-
+    # Each chip's export and simulation start as soon as its model is trained, beside the training
+    # still running: they fill the gap the unequal training times leave on one core. The baselines,
+    # which time the CPU for real, wait until everything else has finished.
+    parallel = [ParallelStep(f"train-{model}", ["train", "--model", model, "--data", data,
+                                                "--out", str(out / "train" / model), "--seed", str(c.seed),
+                                                "--hidden", str(c.hidden), "--downsample", str(c.downsample),
+                                                "--threads", str(threads), *_train_options(model, c)],
+                             [out / "train" / model / "checkpoint.pt", out / "train" / model / "metrics.json"])
+                for model in models]
     sim_limit = ["--limit", str(c.simulate_samples)] if c.simulate_samples else []
+    (out / "simulate").mkdir()
     for target, model in exported:
         export_dir = out / "export" / f"{model}-{target.name}"
         ckpt = out / "train" / model / "checkpoint.pt"
-        run.step(f"export-{target.name}", ["export", str(ckpt), "--target", target.name, "--out", str(export_dir)],
-                 [export_dir])
+        parallel.append(ParallelStep(f"export-{target.name}",
+                                     ["export", str(ckpt), "--target", target.name, "--out", str(export_dir)],
+                                     [export_dir], after=(f"train-{model}",)))
         for preset in target.presets:
             record = out / "simulate" / f"{model}-{target.name}-{preset}.json"
-            record.parent.mkdir(exist_ok=True)
-            run.step(f"simulate-{target.name}-{preset}",
-                     ["simulate", str(export_dir), "--data", data, "--preset", preset, "--json", str(record), *sim_limit],
-                     [record])
+            parallel.append(ParallelStep(f"simulate-{target.name}-{preset}",
+                                         ["simulate", str(export_dir), "--data", data, "--preset", preset,
+                                          "--json", str(record), *sim_limit],
+                                         [record], after=(f"export-{target.name}",)))
+    run.steps_in_parallel(parallel, workers=workers, seed=c.seed)
 
     for model in MODELS:
         record = out / "baseline" / f"{model}.json"
@@ -193,7 +234,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     steps = sum(s.seconds_measured for s in run.manifest.steps)
     wall = time.perf_counter() - started
     report = out / "report" / "report.md"
-    print(f"\ndemo finished in {wall:.0f} s wall clock (measured; its steps took {steps:.0f} s, the training "
-          f"steps side by side); report: {report}")
+    print(f"\ndemo finished in {wall:.0f} s wall clock (measured; its steps took {steps:.0f} s, training, export "
+          f"and simulation side by side); report: {report}")
     write_json(out / "demo.json", {"report": str(report), "seconds_measured": wall, "step_seconds_measured": steps})
     return report
