@@ -92,5 +92,7 @@ def test_demo_schedules_chips_behind_their_models(monkeypatch, tmp_path):
     by_name = {s.name: s for s in captured}
     for target, model in demo.target_models():
         assert by_name[f"export-{target.name}"].after == (f"train-{model}",)
-        for preset in target.presets:
-            assert by_name[f"simulate-{target.name}-{preset}"].after == (f"export-{target.name}",)
+        previous = f"export-{target.name}"
+        for preset in target.presets:       # presets one after the other: the second loads the compiled kernels
+            assert by_name[f"simulate-{target.name}-{preset}"].after == (previous,)
+            previous = f"simulate-{target.name}-{preset}"

@@ -212,12 +212,16 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
         parallel.append(ParallelStep(f"export-{target.name}",
                                      ["export", str(ckpt), "--target", target.name, "--out", str(export_dir)],
                                      [export_dir], after=(f"train-{model}",)))
+        previous = f"export-{target.name}"
         for preset in target.presets:
+            # one preset after the other: the first compiles the target's kernels into numba's
+            # cache, which the next one then loads instead of compiling them a second time
             record = out / "simulate" / f"{model}-{target.name}-{preset}.json"
             parallel.append(ParallelStep(f"simulate-{target.name}-{preset}",
                                          ["simulate", str(export_dir), "--data", data, "--preset", preset,
                                           "--json", str(record), *sim_limit],
-                                         [record], after=(f"export-{target.name}",)))
+                                         [record], after=(previous,)))
+            previous = f"simulate-{target.name}-{preset}"
     run.steps_in_parallel(parallel, workers=workers, seed=c.seed)
 
     for model in MODELS:
