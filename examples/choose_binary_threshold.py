@@ -15,6 +15,13 @@ accuracy; ties go to the higher mean validation AUC, then to the default binary 
         -- --downsample 4 --model-epochs '{"snn-deployable":60}' --channels 64 --hidden 512 --threads 1
 
 Everything after `--` is passed to run_table's option parser (model sizes, epochs, learning rates).
+With `--variants` the candidates are instead sets of run_table options, each added to those after
+`--` (the same rule; ties go to the first variant), e.g. training from scratch against starting from
+a checkpoint pretrained on emulated scenes:
+
+    python examples/choose_binary_threshold.py --data carla-seed --variants "" \
+        "--init-from runs/pretrain/{model}/seed{seed}/checkpoint.pt" -- --channels 32 --hidden 128 ...
+
 Validation accuracy is measured in torch on the held-out fold (after the chip-grid phase, so in
 chip units for snn-deployable).
 """
@@ -59,7 +66,7 @@ def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarr
 
 def _fold_run(job: tuple) -> dict:
     """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}."""
-    candidate, fold, table_argv, model, held_out = job
+    candidate, fold, table_argv, model, held_out, is_variant = job
     import run_table
     from dvs_sim import open_data
     from toolchain.preprocess import data_config_for, prepare_split
@@ -67,28 +74,34 @@ def _fold_run(job: tuple) -> dict:
 
     args = run_table.parse_args(table_argv)
     data = open_data(args.data)
+    encoding = run_table.encoding_options(model, args) if is_variant else encoding_of(candidate)
     config = data_config_for(data, args.data, model, downsample=args.downsample, timesteps=args.timesteps,
-                             **encoding_of(candidate))
+                             **encoding)
     x, y = prepare_split(data, "train", config)
     keep = np.setdiff1d(np.arange(len(y)), held_out)
     prepared = {"train": (x[keep], y[keep]), "test_in": (x[held_out], y[held_out])}
     with tempfile.TemporaryDirectory(prefix="threshold-cv-") as tmp:
         train_model(model, data, config, run_table.model_config(model, args), run_table.epochs_for(model, args),
                     args.seeds[0], tmp, progress=False, num_threads=args.threads, prepared=prepared,
-                    **run_table.train_options(model, args))
+                    **run_table.train_options(model, args), **run_table.init_from_for(model, args.seeds[0], args))
         metrics = json.loads((Path(tmp) / "metrics.json").read_text())["metrics"]["test_in"]
     return {"threshold": candidate, "fold": fold, "accuracy": metrics["accuracy"], "auc": metrics.get("auc")}
 
 
-def choose(results: list[dict]) -> tuple[float, dict]:
-    """(chosen threshold, per-threshold summary) under the module's rule."""
+def choose(results: list[dict], variants: list[str] | None = None) -> tuple[float, dict]:
+    """(chosen threshold, per-threshold summary) under the module's rule; with `variants` (candidate
+    option sets, in order) ties go to the earlier one."""
     summary = {}
-    for threshold in sorted({r["threshold"] for r in results}, key=str):
+    for threshold in variants or sorted({r["threshold"] for r in results}, key=str):
         rows = [r for r in results if r["threshold"] == threshold]
         acc = [r["accuracy"] for r in rows]
         auc = [r["auc"] for r in rows if r["auc"] is not None]
         summary[threshold] = {"accuracy_mean": float(np.mean(acc)), "accuracy_std": float(np.std(acc)),
                               "auc_mean": float(np.mean(auc)) if auc else float("nan"), "folds": len(rows)}
+    if variants:
+        best = max(variants, key=lambda t: (round(summary[t]["accuracy_mean"], 9), round(summary[t]["auc_mean"], 9),
+                                            -variants.index(t)))
+        return best, summary
     best = max(summary, key=lambda t: (round(summary[t]["accuracy_mean"], 9), round(summary[t]["auc_mean"], 9),
                                        str(t) == DEFAULT_CANDIDATE, -len(str(t).split(","))))
     return best, summary
@@ -102,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="snn-deployable")
     ap.add_argument("--thresholds", nargs="+", default=["0.125", "0.25", "0.375", "0.5"],
                     help="candidates: a threshold (binary) or comma-separated levels (thermometer)")
+    ap.add_argument("--variants", nargs="+", default=None, metavar="OPTIONS",
+                    help="compare these sets of run_table options instead of thresholds ('' = as after --)")
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0, help="seed of the folds and of every run")
     ap.add_argument("--workers", type=int, default=2)
@@ -118,16 +133,23 @@ def main(argv: list[str] | None = None) -> int:
                              timesteps=table_args.timesteps)
     _, labels = prepare_split(data, "train", config)
     folds = stratified_folds(np.asarray(labels), args.folds, args.seed)
-    jobs = [(t, k, table_argv, args.model, held_out) for t in args.thresholds for k, held_out in enumerate(folds)]
+    if args.variants is not None:
+        import shlex
+        jobs = [(v, k, [*table_argv, *shlex.split(v)], args.model, held_out, True)
+                for v in args.variants for k, held_out in enumerate(folds)]
+    else:
+        jobs = [(t, k, table_argv, args.model, held_out, False) for t in args.thresholds
+                for k, held_out in enumerate(folds)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         results = list(pool.map(_fold_run, jobs))
-    chosen, summary = choose(results)
+    chosen, summary = choose(results, args.variants)
     print(f"{args.model} on {args.data}: {args.folds}-fold cross-validation on the train split "
           f"({len(labels)} samples), measured")
-    print(f"{'encoding':>22s} {'val accuracy':>16s} {'val AUC':>8s}")
+    print(f"{'candidate':>22s} {'val accuracy':>16s} {'val AUC':>8s}")
     for threshold, s in summary.items():
         mark = "  <- chosen" if threshold == chosen else ""
-        label = f"{encoding_of(threshold)['encoding']} {threshold}"
+        label = (threshold or "as given") if args.variants is not None else \
+            f"{encoding_of(threshold)['encoding']} {threshold}"
         print(f"{label:>22s} {s['accuracy_mean']:8.3f} ± {s['accuracy_std']:.3f} {s['auc_mean']:8.3f}{mark}")
     if args.out:
         from dvs_sim.atomic import write_json

@@ -74,6 +74,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--spiking-epochs", type=int, default=None, help="epochs for the spiking models (default: --epochs)")
     p.add_argument("--decision", choices=("calibrated", "argmax"), default="calibrated",
                    help="spiking models' decision rule (toolchain.train.train_model)")
+    p.add_argument("--init-from", default=None, metavar="TEMPLATE",
+                   help="spiking models start from this float checkpoint: a path with {model} and {seed} "
+                        "filled in, e.g. 'runs/pretrain/{model}/seed{seed}/checkpoint.pt'")
     from toolchain.executor import add_executor_arguments
     add_executor_arguments(p, workers_default="1")
     return p.parse_args(argv)
@@ -124,6 +127,14 @@ def train_options(name: str, args: argparse.Namespace) -> dict:
     return options
 
 
+def init_from_for(name: str, seed: int, args: argparse.Namespace) -> dict:
+    """train_model's init_from for one spiking run (its absolute path: workers may run elsewhere)."""
+    from toolchain.models import model_kind
+    if args.init_from is None or model_kind(name) != "spiking":
+        return {}
+    return {"init_from": str(Path(args.init_from.format(model=name, seed=seed)).resolve())}
+
+
 def has_chip(name: str) -> bool:
     from toolchain.chip_check import target_for_model
     from toolchain.errors import ToolchainError
@@ -161,6 +172,9 @@ def settings_line(name: str, args: argparse.Namespace) -> str:
     options = train_options(name, args)
     grid = options.get("chip_grid", "none")
     extra = f", then {options['grid_epochs']} on the {grid} grid" if grid != "none" else ""
+    start = init_from_for(name, 0, args)
+    if start:
+        extra += f", starting from {args.init_from} (the same seed's)"
     return (f"{name}: {epochs_for(name, args)} epochs{extra}, Adam lr {options['lr']:g} ({options['lr_schedule']}), "
             f"batch {options['batch_size']}, config {json.dumps(model_config(name, args), sort_keys=True)}")
 
@@ -262,7 +276,8 @@ def run(argv=None) -> int:
             todo.append(SweepCell(
                 model=name, seed=seed, data=data_spec, data_config=data_config, model_config=model_config(name, args),
                 epochs=epochs_for(name, args), threads=args.threads,
-                progress=in_this_process and sys.stderr.isatty(), train_options=train_options(name, args),
+                progress=in_this_process and sys.stderr.isatty(),
+                train_options={**train_options(name, args), **init_from_for(name, seed, args)},
                 chip=args.chip and has_chip(name)))
     if todo:
         with executor_from_args(args, default_workers=1) as executor:

@@ -44,3 +44,14 @@ def test_candidates_name_their_encoding():
     m = _module()
     assert m.encoding_of("0.5") == {"encoding": "binary", "binary_threshold": 0.5}
     assert m.encoding_of("0.125,0.25,0.5") == {"encoding": "thermometer", "binary_thresholds": (0.125, 0.25, 0.5)}
+
+
+def test_variants_compare_option_sets_ties_to_the_first():
+    m = _module()
+    variants = ["", "--init-from a/{model}/seed{seed}.pt", "--channels 32"]
+    runs = [{"threshold": v, "fold": k, "accuracy": acc, "auc": 0.9}
+            for v, acc in zip(variants, (0.9, 0.95, 0.95)) for k in range(3)]
+    chosen, summary = m.choose(runs, variants)
+    assert chosen == variants[1]                            # equal to the third: the earlier one
+    assert list(summary) == variants
+    assert m.choose([dict(r, accuracy=0.9) for r in runs], variants)[0] == ""

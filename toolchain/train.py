@@ -251,12 +251,44 @@ def write_json(path: Path, payload: dict) -> None:
     atomic_write(Path(path), lambda tmp: tmp.write_text(text + "\n"))
 
 
+def start_from_checkpoint(model: torch.nn.Module, model_name: str, path: str | Path) -> dict:
+    """Load a float checkpoint's weights into a freshly built `model`; where they came from.
+
+    Refused, with the reason: another model, a checkpoint already on a chip's integer grid (its
+    weights are in chip units and its BN folded away), or tensors of other names or shapes (the
+    first three are named: a different --channels, --hidden or input size).
+    """
+    from toolchain.checkpoint import load_checkpoint
+
+    source = load_checkpoint(path)
+    where = f"--init-from {path}"
+    if source.model_name != model_name:
+        raise ToolchainError(f"{where}: holds a {source.model_name} model, not {model_name}")
+    if source.model_config.get("chip_grid", "none") != "none":
+        raise ToolchainError(f"{where}: was fine-tuned on the {source.model_config['chip_grid']} grid (weights in "
+                             f"chip units, BN folded); start from a float one (train it with --chip-grid none)")
+    own = model.state_dict()
+    problems = [f"{k}: missing" for k in own if k not in source.state_dict]
+    problems += [f"{k}: not in this model" for k in source.state_dict if k not in own]
+    problems += [f"{k}: {list(source.state_dict[k].shape)} vs {list(v.shape)}" for k, v in own.items()
+                 if k in source.state_dict and source.state_dict[k].shape != v.shape]
+    if problems:
+        raise ToolchainError(f"{where}: weights do not fit this {model_name} ({len(problems)} tensors; "
+                             f"checkpoint vs model): {'; '.join(problems[:3])}")
+    model.load_state_dict(source.state_dict)
+    import hashlib
+    return {"path": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+            "model_name": source.model_name, "seed": source.seed,
+            "data_source": source.data_config.get("source"), "epochs": (source.train_config or {}).get("epochs")}
+
+
 def train_model(model_name: str, data, data_config: dict, model_config: dict, epochs: int, seed: int,
                 out_dir: str | Path, *, batch_size: int = 12, lr: float = 1e-3, augment: bool = True,
                 augment_min_scale: float = 0.8, progress: bool = True, num_threads: int | None = None,
                 prepared: dict | None = None, eval_batch_size: int = 32, calibrate: bool = True,
                 precise_bn: bool = True, decision: str = "calibrated", lr_schedule: str = "constant",
-                loss: str = "ce", chip_grid: str = "none", grid_epochs: int = 0) -> Path:
+                loss: str = "ce", chip_grid: str = "none", grid_epochs: int = 0,
+                init_from: str | Path | None = None) -> Path:
     """Train `model_name` on `data` (a dvs_sim TrafficLightData) and return the checkpoint path.
 
     data_config: from toolchain.preprocess.make_data_config (its modality must suit the model:
@@ -278,6 +310,9 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     chip_grid, grid_epochs: spiking models: after the float epochs, fold BN and fine-tune `grid_epochs`
     more on the integer grid of chip `chip_grid` ("loihi"; "none" skips it), then keep the model in chip
     units, so the chip decides every sample as the saved model does (toolchain.quantize_aware).
+    init_from: a float checkpoint of the same model and shape to start from instead of a fresh
+    initialisation (pretraining on another data set, e.g. emulated scenes before the CARLA frames);
+    the input-scale calibration is then skipped, the weights being trained already.
     """
     kind = model_kind(model_name)
     wants = "rgb" if model_name == "cnn-rgb" else "dvs"
@@ -309,7 +344,8 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
     config = complete_model_config(model_name, model_config, x_train.shape[1:])
     model = build_model(config)
     order_rng = np.random.default_rng(seed)
-    if calibrate and kind == "spiking" and hasattr(model, "net"):
+    started_from = start_from_checkpoint(model, model_name, init_from) if init_from is not None else None
+    if calibrate and started_from is None and kind == "spiking" and hasattr(model, "net"):
         from toolchain.models.snn import calibrate_input_scale
         first = np.sort(np.random.default_rng(seed).permutation(len(x_train))[:max(batch_size, 32)])
         calibrate_input_scale(model, torch.from_numpy(x_train[first]))
@@ -344,7 +380,7 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
                     "calibrate": bool(calibrate and kind == "spiking"), "precise_bn": bool(precise_bn),
                     "decision": decision if kind == "spiking" else "logit>0",
                     "chip_grid": chip_grid if grid_epochs else "none", "grid_epochs": grid_epochs,
-                    "num_threads": torch.get_num_threads()}
+                    "num_threads": torch.get_num_threads(), "init_from": started_from}
     checkpoint = Checkpoint(model_name=model_name, model_config=config, data_config=dict(data_config),
                             seed=int(seed), state_dict={k: v.detach().clone() for k, v in model.state_dict().items()},
                             metrics=json_safe(final), history=history, train_config=train_config)

@@ -69,6 +69,9 @@ def register(subparsers) -> None:
                    help="spiking models: 'calibrated' picks the drive-minus-stop spike margin with the best "
                         "train-split accuracy after every epoch (saved and exported with the model); "
                         "'argmax': most spikes wins, a tie says stop")
+    p.add_argument("--init-from", default=None, metavar="CKPT",
+                   help="start from this float checkpoint's weights (same model, channels, hidden and input size; "
+                        "e.g. pretrained on emulated scenes before the CARLA frames) instead of a fresh init")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run)
 
@@ -131,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
                        batch_size=args.batch_size, lr=lr, augment=not args.no_augment,
                        num_threads=args.threads, calibrate=not args.no_calibrate,
                        precise_bn=not args.no_precise_bn, decision=args.decision, loss=args.loss,
-                       lr_schedule=args.lr_schedule, chip_grid=chip_grid, grid_epochs=args.grid_epochs)
+                       lr_schedule=args.lr_schedule, chip_grid=chip_grid, grid_epochs=args.grid_epochs,
+                       init_from=args.init_from)
     checkpoint = load_checkpoint(path)
     print_report(checkpoint.metrics, f"{args.model} on {args.data} (seed {args.seed}, {args.epochs} epochs, eval mode)",
                  checkpoint.model_config)
