@@ -96,3 +96,34 @@ def test_demo_schedules_chips_behind_their_models(monkeypatch, tmp_path):
         for preset in target.presets:       # presets one after the other: the second loads the compiled kernels
             assert by_name[f"simulate-{target.name}-{preset}"].after == (previous,)
             previous = f"simulate-{target.name}-{preset}"
+
+
+def test_carla_demo_pretrains_the_deployable_snn(monkeypatch, tmp_path):
+    """On the CARLA frames snn-deployable first learns on generated emulated scenes (float, no chip
+    grid), then fine-tunes from that checkpoint with the cross-validated recipe."""
+    captured: list[ParallelStep] = []
+    stepped: list[str] = []
+
+    def fake_parallel(self, steps, workers, seed=None):
+        captured.extend(steps)
+        raise ToolchainError("stop here")
+
+    monkeypatch.setattr(DemoRun, "steps_in_parallel", fake_parallel)
+    monkeypatch.setattr(DemoRun, "step", lambda self, name, argv, outputs, seed=None: stepped.append(name))
+    config = DemoConfig(data="carla-seed", pretrain_samples=30)
+    with pytest.raises(ToolchainError, match="stop here"):
+        demo.run_demo(tmp_path / "run", config)
+    assert stepped[0] == "pretrain-data"
+    by_name = {s.name: s for s in captured}
+    pretrain, finetune = by_name["pretrain-snn-deployable"], by_name["train-snn-deployable"]
+    assert pretrain.argv[pretrain.argv.index("--data") + 1].endswith("pretrain.h5")
+    assert pretrain.argv[-2:] == ["--chip-grid", "none"]
+    assert finetune.after == ("pretrain-snn-deployable",)
+    assert finetune.argv[finetune.argv.index("--data") + 1] == "carla-seed"
+    assert finetune.argv[finetune.argv.index("--init-from") + 1] == str(pretrain.outputs[0])
+    assert finetune.argv[finetune.argv.index("--lr") + 1] == repr(config.finetune_lr)
+    assert "--init-from" not in by_name["train-snn-truenorth"].argv
+    captured.clear()
+    with pytest.raises(ToolchainError, match="stop here"):
+        demo.run_demo(tmp_path / "scratch", DemoConfig(data="carla-seed", pretrain_samples=0))
+    assert not any(s.name.startswith("pretrain") for s in captured)

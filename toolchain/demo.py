@@ -41,6 +41,13 @@ class DemoConfig:
     downsample: int = 4             # right half of 512x288, pooled 4x -> 72 x 64
     simulate_samples: int = 0       # 0: every test sample
     baseline_runs: int = 100
+    # carla-seed only: snn-deployable first learns on this many emulated samples (0: from scratch),
+    # then fine-tunes on the 60 CARLA training samples at finetune_lr for finetune_epochs: the recipe
+    # 3-fold cross-validation on the CARLA train split chose (docs/training.md; 0.950 validation
+    # accuracy against 0.933 from scratch)
+    pretrain_samples: int = 1000
+    finetune_epochs: int = 30
+    finetune_lr: float = 1e-3
 
 
 MODELS = ("snn-deployable", "cnn-dvs", "cnn-rgb")
@@ -50,8 +57,19 @@ TRAINING_ORDER = ("snn-deployable", "cnn-rgb", "snn-truenorth", "cnn-dvs")
 TRUENORTH_MODEL = "snn-truenorth"
 
 
-def _train_options(model: str, c: DemoConfig) -> list[str]:
-    """The demo's per-model training size: epochs and channels."""
+PRETRAINED_MODEL = "snn-deployable"
+
+
+def _pretrains(c: DemoConfig) -> bool:
+    return c.data == "carla-seed" and c.pretrain_samples > 0
+
+
+def _train_options(model: str, c: DemoConfig, init_from: Path | None = None) -> list[str]:
+    """The demo's per-model training size: epochs and channels (and the fine-tuning recipe when
+    the model starts from a pretrained checkpoint)."""
+    if init_from is not None:
+        return ["--epochs", str(c.finetune_epochs), "--grid-epochs", str(c.grid_epochs), "--channels",
+                str(c.snn_channels), "--init-from", str(init_from), "--lr", repr(c.finetune_lr)]
     if model == TRUENORTH_MODEL:
         # blocks use [c/4, c/2, c/2, c, c] channels in groups of up to 8: c must be a multiple of 16
         return ["--epochs", str(c.truenorth_epochs), "--channels", str(-(-c.snn_channels // 16) * 16)]
@@ -184,6 +202,10 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     (out / "data").mkdir()
     if c.data == "carla-seed":
         data = "carla-seed"
+        if _pretrains(c):
+            pretrain_data = out / "data" / "pretrain.h5"
+            run.step("pretrain-data", ["data", "generate", "--h5", str(pretrain_data), "--samples",
+                                       str(c.pretrain_samples), "--seed", str(c.seed)], [pretrain_data], seed=c.seed)
     else:
         data = str(out / "data" / "dataset.h5")
         run.step("data", ["data", "generate", "--h5", data, "--samples", str(c.samples), "--seed", str(c.seed)],
@@ -198,12 +220,23 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), force: bool = F
     # Each chip's export and simulation start as soon as its model is trained, beside the training
     # still running: they fill the gap the unequal training times leave on one core. The baselines,
     # which time the CPU for real, wait until everything else has finished.
-    parallel = [ParallelStep(f"train-{model}", ["train", "--model", model, "--data", data,
-                                                "--out", str(out / "train" / model), "--seed", str(c.seed),
-                                                "--hidden", str(c.hidden), "--downsample", str(c.downsample),
-                                                "--threads", str(threads), *_train_options(model, c)],
-                             [out / "train" / model / "checkpoint.pt", out / "train" / model / "metrics.json"])
-                for model in models]
+    def training(name: str, model: str, on: str, folder: Path, options: list[str], after: tuple[str, ...] = ()):
+        return ParallelStep(name, ["train", "--model", model, "--data", on, "--out", str(folder),
+                                   "--seed", str(c.seed), "--hidden", str(c.hidden), "--downsample", str(c.downsample),
+                                   "--threads", str(threads), *options],
+                            [folder / "checkpoint.pt", folder / "metrics.json"], after=after)
+
+    parallel = []
+    for model in models:
+        if model == PRETRAINED_MODEL and _pretrains(c):
+            first = out / "pretrain" / model
+            parallel.append(training(f"pretrain-{model}", model, str(pretrain_data), first,
+                                     [*_train_options(model, c), "--chip-grid", "none"]))
+            parallel.append(training(f"train-{model}", model, data, out / "train" / model,
+                                     _train_options(model, c, init_from=first / "checkpoint.pt"),
+                                     after=(f"pretrain-{model}",)))
+        else:
+            parallel.append(training(f"train-{model}", model, data, out / "train" / model, _train_options(model, c)))
     sim_limit = ["--limit", str(c.simulate_samples)] if c.simulate_samples else []
     (out / "simulate").mkdir()
     for target, model in exported:

@@ -35,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--simulate-limit", type=int, default=d.simulate_samples, metavar="N",
                         help="first N samples of each test split on the chip simulators (0: all)")
     parser.add_argument("--baseline-runs", type=int, default=d.baseline_runs, help="timed runs per baseline")
+    parser.add_argument("--pretrain-samples", type=int, default=d.pretrain_samples,
+                        help="carla-seed: emulated samples snn-deployable learns on before the CARLA frames "
+                             "(0: train it from scratch)")
+    parser.add_argument("--finetune-epochs", type=int, default=d.finetune_epochs,
+                        help="carla-seed: snn-deployable's epochs on the CARLA frames after pretraining")
     add_force(parser, "an existing run directory")
     parser.set_defaults(func=run)
 
@@ -48,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
                         grid_epochs=args.grid_epochs, truenorth_epochs=args.truenorth_epochs,
                         cnn_epochs=args.cnn_epochs, snn_channels=args.snn_channels,
                         cnn_channels=args.cnn_channels, hidden=args.hidden, downsample=args.downsample,
-                        simulate_samples=args.simulate_limit, baseline_runs=args.baseline_runs)
+                        simulate_samples=args.simulate_limit, baseline_runs=args.baseline_runs,
+                        pretrain_samples=args.pretrain_samples, finetune_epochs=args.finetune_epochs)
     run_demo(args.out, config, force=args.force, argv=["snn-deploy", *sys.argv[1:]])
     return 0
