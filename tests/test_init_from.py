@@ -61,3 +61,10 @@ def test_misfits_refused_by_name(pretrained, tmp_path):
         start_from_checkpoint(_fresh(TINY_MODEL, data_config, data), "snn-deployable", on_grid)
     with pytest.raises(ToolchainError, match="does not exist"):
         start_from_checkpoint(_fresh(TINY_MODEL, data_config, data), "snn-deployable", tmp_path / "none.pt")
+
+
+def test_report_says_where_a_training_started():
+    from toolchain.report.render import _started_from
+    assert _started_from(None) == ""
+    line = _started_from({"data_source": "runs/demo-carla/data/pretrain.h5", "epochs": 15})
+    assert line == ", starting from a checkpoint trained on pretrain.h5 for 15 epochs"

@@ -40,6 +40,15 @@ STYLE = ("body{font-family:sans-serif;max-width:1400px;margin:auto;padding:1em;l
          "img{max-width:100%}code{background:#f4f4f4;padding:0 2px}")
 
 
+def _started_from(init: dict | None) -> str:
+    """', starting from a checkpoint pretrained on X' where a training did not start from scratch."""
+    if not init:
+        return ""
+    source = Path(str(init.get("data_source") or "another data set")).name
+    epochs = f" for {init['epochs']} epochs" if init.get("epochs") else ""
+    return f", starting from a checkpoint trained on {source}{epochs}"
+
+
 def _training_line(run: RunData) -> str:
     parts = []
     for t in run.trained:
@@ -49,7 +58,8 @@ def _training_line(run: RunData) -> str:
         parts.append(f"{t.model} {epochs}{grid} epochs, batch {tc.get('batch_size', '?')}, "
                      f"{tc.get('optimizer', '?')} lr {tc.get('lr', '?')} {tc.get('lr_schedule', '')}".rstrip()
                      + f", {mc.get('channels', '?')} channels, {dc.get('encoding') or dc.get('modality', '?')} input "
-                       f"{dc.get('height', '?')}x{dc.get('width', '?')}, T = {dc.get('timesteps', '?')}, seed {t.seed}")
+                       f"{dc.get('height', '?')}x{dc.get('width', '?')}, T = {dc.get('timesteps', '?')}, seed {t.seed}"
+                     + _started_from(tc.get("init_from")))
     data = sorted({t.data for t in run.trained})
     return "Training: " + "; ".join(parts) + (f" (data: {', '.join(data)})." if data else ".")
 
