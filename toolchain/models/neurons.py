@@ -58,7 +58,7 @@ class StateResetMixin:
 
         Why: with a reset every step the new membrane potential is thrown away, yet SpikingJelly's
         reference kernel (the CPU path) still charges from a zero tensor and computes the reset,
-        seven elementwise passes where one is needed: it was 45 % of a demo training run. From
+        seven elementwise passes where one is needed (62 of 146 s of a demo training under cProfile). From
         v = 0 the charge is exactly x (decay_input False, or an IF neuron) or x / tau, and the spike
         goes through the kernel's own spike function, so spikes and gradients equal the library's
         bit for bit (tests/test_neurons_memoryless.py).
