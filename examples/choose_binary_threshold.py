@@ -64,9 +64,18 @@ def stratified_folds(labels: np.ndarray, folds: int, seed: int) -> list[np.ndarr
     return [np.sort(np.array(p, np.int64)) for p in parts]
 
 
+def encoding_argv(candidate: str) -> list[str]:
+    """run_table's options for a threshold candidate: its binary threshold or thermometer levels."""
+    encoding = encoding_of(candidate)
+    if encoding["encoding"] == "binary":
+        return ["--binary-threshold", str(encoding["binary_threshold"])]
+    return ["--spiking-encoding", "thermometer", "--binary-thresholds", *map(str, encoding["binary_thresholds"])]
+
+
 def _fold_run(job: tuple) -> dict:
-    """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}."""
-    candidate, fold, table_argv, model, held_out, is_variant = job
+    """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}.
+    A candidate is a set of run_table options (a threshold candidate's: encoding_argv)."""
+    candidate, fold, table_argv, model, held_out = job
     import run_table
     from dvs_sim import open_data
     from toolchain.preprocess import data_config_for, prepare_split
@@ -74,9 +83,8 @@ def _fold_run(job: tuple) -> dict:
 
     args = run_table.parse_args(table_argv)
     data = open_data(args.data)
-    encoding = run_table.encoding_options(model, args) if is_variant else encoding_of(candidate)
     config = data_config_for(data, args.data, model, downsample=args.downsample, timesteps=args.timesteps,
-                             **encoding)
+                             **run_table.encoding_options(model, args))
     x, y = prepare_split(data, "train", config)
     keep = np.setdiff1d(np.arange(len(y)), held_out)
     prepared = {"train": (x[keep], y[keep]), "test_in": (x[held_out], y[held_out])}
@@ -135,11 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     folds = stratified_folds(np.asarray(labels), args.folds, args.seed)
     if args.variants is not None:
         import shlex
-        jobs = [(v, k, [*table_argv, *shlex.split(v)], args.model, held_out, True)
-                for v in args.variants for k, held_out in enumerate(folds)]
+        candidates = {v: shlex.split(v) for v in args.variants}
     else:
-        jobs = [(t, k, table_argv, args.model, held_out, False) for t in args.thresholds
-                for k, held_out in enumerate(folds)]
+        candidates = {t: encoding_argv(t) for t in args.thresholds}
+    jobs = [(c, k, [*table_argv, *options], args.model, held_out)
+            for c, options in candidates.items() for k, held_out in enumerate(folds)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         results = list(pool.map(_fold_run, jobs))
     chosen, summary = choose(results, args.variants)

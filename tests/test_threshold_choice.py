@@ -55,3 +55,22 @@ def test_variants_compare_option_sets_ties_to_the_first():
     assert chosen == variants[1]                            # equal to the third: the earlier one
     assert list(summary) == variants
     assert m.choose([dict(r, accuracy=0.9) for r in runs], variants)[0] == ""
+
+
+def test_threshold_candidates_become_the_encoding_they_name():
+    """A threshold candidate runs as run_table options giving exactly its encoding."""
+    import sys
+    sys.path.insert(0, str(SCRIPT.parent))
+    import run_table
+    m = _module()
+    base = ["--data", "carla-seed", "--out", "unused"]
+    for candidate in ("0.5", "0.25", "0.125,0.25,0.5"):
+        args = run_table.parse_args([*base, *m.encoding_argv(candidate)])
+        options = run_table.encoding_options("snn-deployable", args)
+        expected = m.encoding_of(candidate)
+        if expected["encoding"] == "binary":
+            assert options["binary_threshold"] == expected["binary_threshold"]
+            assert options["encoding"] in (None, "binary") and options["binary_thresholds"] is None
+        else:
+            assert options["encoding"] == "thermometer"
+            assert tuple(options["binary_thresholds"]) == expected["binary_thresholds"]

@@ -67,14 +67,13 @@ def _pretrains(c: DemoConfig) -> bool:
 def _train_options(model: str, c: DemoConfig, init_from: Path | None = None) -> list[str]:
     """The demo's per-model training size: epochs and channels (and the fine-tuning recipe when
     the model starts from a pretrained checkpoint)."""
-    if init_from is not None:
-        return ["--epochs", str(c.finetune_epochs), "--grid-epochs", str(c.grid_epochs), "--channels",
-                str(c.snn_channels), "--init-from", str(init_from), "--lr", repr(c.finetune_lr)]
     if model == TRUENORTH_MODEL:
         # blocks use [c/4, c/2, c/2, c, c] channels in groups of up to 8: c must be a multiple of 16
         return ["--epochs", str(c.truenorth_epochs), "--channels", str(-(-c.snn_channels // 16) * 16)]
     if model.startswith("snn"):
-        return ["--epochs", str(c.snn_epochs), "--grid-epochs", str(c.grid_epochs), "--channels", str(c.snn_channels)]
+        epochs = c.snn_epochs if init_from is None else c.finetune_epochs
+        options = ["--epochs", str(epochs), "--grid-epochs", str(c.grid_epochs), "--channels", str(c.snn_channels)]
+        return options if init_from is None else [*options, "--init-from", str(init_from), "--lr", repr(c.finetune_lr)]
     return ["--epochs", str(c.cnn_epochs), "--channels", str(c.cnn_channels)]
 
 

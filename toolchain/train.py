@@ -258,6 +258,7 @@ def start_from_checkpoint(model: torch.nn.Module, model_name: str, path: str | P
     weights are in chip units and its BN folded away), or tensors of other names or shapes (the
     first three are named: a different --channels, --hidden or input size).
     """
+    from hw_targets.deployment import file_hash     # imports nir: only where a training starts from a file
     from toolchain.checkpoint import load_checkpoint
 
     source = load_checkpoint(path)
@@ -276,8 +277,7 @@ def start_from_checkpoint(model: torch.nn.Module, model_name: str, path: str | P
         raise ToolchainError(f"{where}: weights do not fit this {model_name} ({len(problems)} tensors; "
                              f"checkpoint vs model): {'; '.join(problems[:3])}")
     model.load_state_dict(source.state_dict)
-    import hashlib
-    return {"path": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+    return {"path": str(path), "sha256": file_hash(Path(path)),
             "model_name": source.model_name, "seed": source.seed,
             "data_source": source.data_config.get("source"), "epochs": (source.train_config or {}).get("epochs")}
 
@@ -377,7 +377,8 @@ def train_model(model_name: str, data, data_config: dict, model_config: dict, ep
                     "augment": augment, "augment_min_scale": augment_min_scale,
                     "loss": ({"ce": "ce-rate", "mse": "mse-rate"}[loss] if kind == "spiking" else "bce"),
                     "lr_schedule": lr_schedule,
-                    "calibrate": bool(calibrate and kind == "spiking"), "precise_bn": bool(precise_bn),
+                    "calibrate": bool(calibrate and kind == "spiking" and started_from is None),
+                    "precise_bn": bool(precise_bn),
                     "decision": decision if kind == "spiking" else "logit>0",
                     "chip_grid": chip_grid if grid_epochs else "none", "grid_epochs": grid_epochs,
                     "num_threads": torch.get_num_threads(), "init_from": started_from}
