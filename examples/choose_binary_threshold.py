@@ -72,6 +72,15 @@ def encoding_argv(candidate: str) -> list[str]:
     return ["--spiking-encoding", "thermometer", "--binary-thresholds", *map(str, encoding["binary_thresholds"])]
 
 
+def check_candidate(table_args: argparse.Namespace, model: str) -> None:
+    """Exit with the reason where a candidate's checkpoint to start from is missing (argparse has
+    already refused unknown options)."""
+    import run_table
+    start = run_table.init_from_for(model, table_args.seeds[0], table_args).get("init_from")
+    if start is not None and not Path(start).is_file():
+        sys.exit(f"choose_binary_threshold.py: error: --init-from {table_args.init_from}: no checkpoint at {start}")
+
+
 def _fold_run(job: tuple) -> dict:
     """Train on all folds but one, score the held-out one: {threshold, fold, accuracy, auc}.
     A candidate is a set of run_table options (a threshold candidate's: encoding_argv)."""
@@ -146,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         candidates = {v: shlex.split(v) for v in args.variants}
     else:
         candidates = {t: encoding_argv(t) for t in args.thresholds}
+    for options in candidates.values():      # a bad candidate fails here, in one line, before any training
+        check_candidate(run_table.parse_args([*table_argv, *options]), args.model)
     jobs = [(c, k, [*table_argv, *options], args.model, held_out)
             for c, options in candidates.items() for k, held_out in enumerate(folds)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:

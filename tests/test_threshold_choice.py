@@ -74,3 +74,18 @@ def test_threshold_candidates_become_the_encoding_they_name():
         else:
             assert options["encoding"] == "thermometer"
             assert tuple(options["binary_thresholds"]) == expected["binary_thresholds"]
+
+
+def test_candidate_with_a_missing_checkpoint_is_refused_before_training(tmp_path):
+    import sys
+    import pytest
+    sys.path.insert(0, str(SCRIPT.parent))
+    import run_table
+    m = _module()
+    args = run_table.parse_args(["--data", "carla-seed", "--out", "unused", "--init-from",
+                                 str(tmp_path / "{model}" / "seed{seed}.pt")])
+    with pytest.raises(SystemExit, match=r"no checkpoint at .*snn-deployable.seed0\.pt"):
+        m.check_candidate(args, "snn-deployable")
+    (tmp_path / "snn-deployable").mkdir()
+    (tmp_path / "snn-deployable" / "seed0.pt").write_bytes(b"x")
+    m.check_candidate(args, "snn-deployable")           # present: accepted (its content is checked when loaded)
